@@ -17,8 +17,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/rins-host demo --out demo-out
 
-# Everything, slow end-to-end and real-SocketCAN tests included (what CI runs).
+# The linter, then everything, slow end-to-end and real-SocketCAN tests included (what CI runs).
 test: $(STAMP)
+	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest -m '' -q
 
 # The fast tests only (a bare `pytest` does the same).

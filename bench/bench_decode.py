@@ -22,11 +22,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from host_tools.batch_decode import MessageLayout  # noqa: E402
-from host_tools.dbc import load_database  # noqa: E402
-from host_tools.decode import decode_log  # noqa: E402
-from host_tools.logs import LogRecorder, read_log  # noqa: E402
-from tests.host.synth_frames import imu_payloads, imu_stream  # noqa: E402
+from host_tools.canbus.logs import LogRecorder, read_log  # noqa: E402
+from host_tools.contract.dbc import load_database  # noqa: E402
+from host_tools.contract.layouts import MessageLayout  # noqa: E402
+from host_tools.traffic.decode.decoder import decode_log  # noqa: E402
+from tests.helpers.synth_frames import imu_payloads, imu_stream  # noqa: E402
 
 RATE_HZ = 200
 SAMPLES_PER_BLOCK = 96_000  # a multiple of 16 ImuSync periods (20 samples): its 4-bit Counter restarts at 0
@@ -91,8 +91,8 @@ def end_to_end(minutes: float, directory: Path) -> None:
 # which Linux carries over exec into the child's maximum.
 _MEASURE = """
 import re, sys, time
-from host_tools.dbc import load_database
-from host_tools.decode import decode_log
+from host_tools.contract.dbc import load_database
+from host_tools.traffic.decode.decoder import decode_log
 start = time.perf_counter()
 summary = decode_log(sys.argv[1], sys.argv[2], load_database())
 seconds = time.perf_counter() - start

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from host_tools.design import _END, _motion_keys, design, rank
+from host_tools.sequences.design import _END, _motion_keys, design, rank
 
 
 def brute_force_paths_per_s(length: int = 10) -> float:

@@ -33,8 +33,7 @@ import numpy as np
 from firmware_sim.clock import samples_per_tick
 from firmware_sim.config import FirmwareConfig, ImuConfig
 from firmware_sim.node import FirmwareNode
-from firmware_sim.protocol import (ClassicImuEncoder, FdImuEncoder, ImuRaw, crc8_frame, crc16_fd_frame,
-                                   load_database)
+from firmware_sim.protocol import ClassicImuEncoder, FdImuEncoder, ImuRaw, crc8_frame, crc16_fd_frame, load_database
 
 
 class Drain:

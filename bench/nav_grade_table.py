@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO))
 
 from firmware_sim.config import load_config  # noqa: E402
 from host_tools.earth import NMI_M  # noqa: E402
 from host_tools.nav.navigate import navigate  # noqa: E402
 from host_tools.nav.strapdown import Truth  # noqa: E402
-from nav.imu_source import OPT16, host_errors, simulated_chunks  # noqa: E402
+from tests.helpers.imu_source import OPT16, host_errors, simulated_chunks  # noqa: E402
 
 SEQUENCES = {"OPT16": OPT16, "OPT8": "Az+ Dz+ Ax+ Bz- Cx+ Dx+ Cz- Bx+", "FLIP_Z": "Az+ Dz-"}
 MARKS_H = (1, 8, 24, 72)

@@ -41,8 +41,19 @@ from . import FIRMWARE_VERSION
 from .clock import SimClock, samples_per_tick
 from .config import FirmwareConfig
 from .imu import ImuSimulator
-from .protocol import (DEFAULT_DBC_PATH, ClassicImuEncoder, Command, DeviceFrameEncoder, FdImuEncoder,
-                       HostFrame, HostFrameReceiver, ImuRaw, RxVerdict, dbc_version, load_database)
+from .protocol import (
+    DEFAULT_DBC_PATH,
+    ClassicImuEncoder,
+    Command,
+    DeviceFrameEncoder,
+    FdImuEncoder,
+    HostFrame,
+    HostFrameReceiver,
+    ImuRaw,
+    RxVerdict,
+    dbc_version,
+    load_database,
+)
 from .quantize import IncrementQuantizer
 from .sequences import BUILTIN_SEQUENCES
 from .states import Ack, GimbalController

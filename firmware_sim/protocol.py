@@ -9,7 +9,7 @@ ImuFd and for the upload checksum). The IMU stream is encoded a block of samples
 time with numpy: the bit layout is read from the DBC signals, and the block's CRCs are
 computed by a small numba loop over a 256-entry step table that is itself *computed by
 crccheck* (``_crc_step_table``), so they equal crccheck's byte for byte
-(``tests/firmware/test_protocol.py`` proves it on random frames).
+(``tests/firmware_sim/test_protocol.py`` proves it on random frames).
 """
 
 from __future__ import annotations

@@ -111,7 +111,7 @@ class SensorErrorModel:
         for sl, phi in ((slice(0, 3), self._phi[0]), (slice(3, 6), self._phi[1])):
             if not self._gm_sigma[sl].any():
                 continue   # no bias instability: the state stays 0 (the normals are still drawn)
-            from scipy.signal import lfilter   # here, not at import: scipy.signal costs rins-fw's start-up
+            from scipy.signal import lfilter  # here, not at import: scipy.signal costs rins-fw's start-up
             drive = w[:, sl] * (self._gm_sigma[sl] * math.sqrt(1.0 - phi * phi))
             out[:, sl], _ = lfilter([1.0], [1.0, -phi], drive, axis=0,
                                     zi=(phi * self._gm_state[sl])[None, :])

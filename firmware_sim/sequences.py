@@ -17,8 +17,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .gimbal import (MOTIONS, Attitude, Motion, TravelLimits, Winding, first_travel_violation,
-                     first_unchained_step, is_closed, parse_motions)
+from .gimbal import (
+    MOTIONS,
+    Attitude,
+    Motion,
+    TravelLimits,
+    Winding,
+    first_travel_violation,
+    first_unchained_step,
+    is_closed,
+    parse_motions,
+)
 from .protocol import NO_STEP, RejectReason, upload_checksum
 
 MAX_UPLOAD_LENGTH = 64

@@ -20,7 +20,7 @@ import pkgutil
 import sys
 
 from host_tools import commands
-from host_tools.errors import CommandError, UsageError
+from host_tools.exceptions import CommandError, UsageError
 
 
 def _command_modules():

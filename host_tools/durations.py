@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import re
 
-from host_tools.errors import UsageError
+from host_tools.exceptions import UsageError
 
 _UNIT_S = {"": 1.0, "s": 1.0, "m": 60.0, "min": 60.0, "h": 3600.0, "d": 86400.0}
 _PATTERN = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(s|min|m|h|d|)\s*$")

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from host_tools.earth import G0_MPS2
-from host_tools.errors import UsageError
+from host_tools.exceptions import UsageError
 
 _DPH = math.radians(1.0) / 3600.0          # deg/h -> rad/s
 _ARCSEC = math.radians(1.0) / 3600.0       # arcsec -> rad

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from host_tools.earth import NMI_M  # noqa: E402
-from host_tools.errors import CommandError  # noqa: E402
+from host_tools.exceptions import CommandError  # noqa: E402
 
 
 def navigation_errors_figure(results, title: str = "Navigation errors"):

@@ -2,7 +2,10 @@
 
 from pathlib import Path
 
+import can
 import pytest
+
+from tests.helpers.emulator import start_emulator
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DBC_PATH = REPO_ROOT / "dbc" / "rins_gimbal.dbc"
@@ -11,3 +14,38 @@ DBC_PATH = REPO_ROOT / "dbc" / "rins_gimbal.dbc"
 @pytest.fixture(scope="session")
 def dbc_path() -> Path:
     return DBC_PATH
+
+
+@pytest.fixture
+def emulator():
+    """``start(speed=..., fd=..., **gimbal) -> (channel, node)``: the real emulator as a thread on
+    its own virtual channel; every node and bus is stopped by the finalizer."""
+    started = []
+
+    def start(speed: float | None = 10.0, *, fd: bool = False, heartbeat_timeout_s=None, **gimbal):
+        channel, node, bus = start_emulator(speed, fd=fd, heartbeat_timeout_s=heartbeat_timeout_s, **gimbal)
+        started.append((node, bus))
+        return channel, node
+
+    yield start
+    for node, bus in started:
+        node.stop()
+        bus.shutdown()
+
+
+@pytest.fixture
+def bus_listener():
+    """``listen(channel)``: a can.BufferedReader on another virtual bus object of ``channel``."""
+    opened = []
+
+    def listen(channel):
+        bus = can.Bus(interface="virtual", channel=channel)
+        reader = can.BufferedReader()
+        notifier = can.Notifier(bus, [reader], timeout=0.05)
+        opened.append((notifier, bus))
+        return reader
+
+    yield listen
+    for notifier, bus in opened:
+        notifier.stop()
+        bus.shutdown()

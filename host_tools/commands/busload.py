@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from host_tools.busload import BUDGET_FRACTION, bus_budget, total_load
-from host_tools.dbc import DEFAULT_DBC_PATH, load_user_database
-from host_tools.errors import UsageError
+from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
+from host_tools.exceptions import UsageError
+from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, total_load
 
 NAME = "busload"
 HELP = "bus-load budget of the DBC's cyclic messages at a bit rate (worst-case bit stuffing); exit 1 over half the bus"
@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
     parser.epilog = """\
 Worst-case frame lengths: classic CAN by Davis et al. 2007 (8-byte standard frame: 135 bits),
 CAN FD with the ISO 11898-1:2015 stuffing rules (dynamic stuff bits to the end of the data,
-stuff count and fixed stuff bits in the CRC field); see host_tools/busload.py. Messages
+stuff count and fixed stuff bits in the CRC field); see host_tools/traffic/busload.py. Messages
 without a cycle time (commands, acknowledgements) are not counted. Exit status 0 when the
 total is within 50% of the bus, 1 over it.
 

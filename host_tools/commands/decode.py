@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from host_tools.dbc import DEFAULT_DBC_PATH, load_user_database
-from host_tools.decode import decode_log
-from host_tools.logs import SUPPORTED_SUFFIXES
+from host_tools.canbus.logs import SUPPORTED_SUFFIXES
+from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
+from host_tools.traffic.decode.decoder import decode_log
 
 NAME = "decode"
 HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arrays, the IMU table, the gap table"

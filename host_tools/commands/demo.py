@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from host_tools.dbc import load_database
+from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
-from host_tools.emulated_run import Case, error_at, run_cases
-from host_tools.emulator import load_emulator_config
-from host_tools.errors import UsageError
-from host_tools.link import resolve_sequence
-from host_tools.validate import validate_text
+from host_tools.emulation.cases import Case, error_at, run_cases
+from host_tools.emulation.seam import load_emulator_config
+from host_tools.exceptions import UsageError
+from host_tools.sequences.conditions import validate_text
+from host_tools.sequences.motions import resolve_sequence
 
 NAME = "demo"
 HELP = "end-to-end demo: emulator, record, decode, check the executed sequence, navigate, SINS vs RINS"
@@ -131,8 +131,7 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
 
 
 def _figures(out: Path, rins, sins) -> list[Path]:
-    from host_tools.plots import (attitude_errors_figure, gimbal_angles_figure, horizontal_error_figure,
-                                  save_figure)
+    from host_tools.plots import attitude_errors_figure, gimbal_angles_figure, horizontal_error_figure, save_figure
     with np.load(rins.decoded_path) as data:
         t_s, outer, inner = data["imu_time_s"], data["gimbal_outer_deg"], data["gimbal_inner_deg"]
     motions = rins.executed_motions

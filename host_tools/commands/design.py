@@ -7,10 +7,18 @@ import math
 
 import numpy as np
 
-from host_tools.design import MAX_DWELL_AWARE_LENGTH, MAX_LENGTH, MIN_LENGTH, check_length, design, dwell_aware_search, rank
-from host_tools.errors import UsageError
-from host_tools.sequence import check_start
-from host_tools.validate import NORM_DEFINITION, require_positive
+from host_tools.exceptions import UsageError
+from host_tools.sequences.conditions import NORM_DEFINITION, require_positive
+from host_tools.sequences.design import (
+    MAX_DWELL_AWARE_LENGTH,
+    MAX_LENGTH,
+    MIN_LENGTH,
+    check_length,
+    design,
+    dwell_aware_search,
+    rank,
+)
+from host_tools.sequences.motions import check_start
 
 NAME = "design"
 HELP = "find every feasible closed sequence of N motions that cancels the attitude error, and rank them"
@@ -32,7 +40,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true", help="numbers as JSON")
     parser.epilog = f"""\
 The attitude condition (rins-model.md 7.1) is tested exactly on integer keys; the search
-is meet-in-the-middle over the 4^N paths (see host_tools/design.py). Only even N: an odd
+is meet-in-the-middle over the 4^N paths (see host_tools/sequences/design.py). Only even N: an odd
 number of motions cannot return to the start attitude (each motion flips the attitude's
 parity). Up to N = {MAX_LENGTH}: the half paths of N = 20 would need about 4 GB.
 Velocity: dv per period; position: dp after one period (validate --help for the

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import can
 
-from host_tools.buses import BUS_EXAMPLES, add_bus_arguments, bus_requested, close_bus, open_bus, stop_on_signals
-from host_tools.dbc import DEFAULT_DBC_PATH, load_user_database
-from host_tools.errors import CommandError, UsageError
-from host_tools.inspect import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, InspectReport, TrafficStats
-from host_tools.logs import LogReadError, read_log
+from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, bus_requested, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.logs import LogReadError, read_log
+from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
+from host_tools.exceptions import CommandError, UsageError
+from host_tools.traffic.inspect import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, InspectReport, TrafficStats
 
 NAME = "inspect"
 HELP = "per-message rates, jitter, counter and CRC errors, gaps, unknown IDs, bus load, state timeline"

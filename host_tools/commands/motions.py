@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 
-from host_tools.errors import CommandError
-from host_tools.motions import BIAS_TERMS, TERMS, format_axis_errors, motion_table, never_excited_terms
-from host_tools.validate import require_positive
+from host_tools.exceptions import CommandError
+from host_tools.sequences.conditions import require_positive
+from host_tools.sequences.motion_errors import BIAS_TERMS, TERMS, format_axis_errors, motion_table, never_excited_terms
 
 NAME = "motions"
 HELP = "the 16 gimbal motions: gyro rates and the attitude error per error term (closed form and integrated)"

@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 from host_tools.error_config import load_error_config
-from host_tools.errors import UsageError
+from host_tools.exceptions import UsageError
 from host_tools.nav import MODELS
 from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, load_stream
 from host_tools.nav.navigate import navigate

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import can
 
-from host_tools.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
-from host_tools.errors import CommandError, UsageError
-from host_tools.logs import LogRecorder, log_suffix
+from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.logs import LogRecorder, log_suffix
+from host_tools.exceptions import CommandError, UsageError
 
 NAME = "record"
 HELP = "record every frame of a bus to a log (.asc .blf .log .csv, .mf4 with the extra)"

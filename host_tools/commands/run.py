@@ -6,13 +6,13 @@ import argparse
 import time
 from pathlib import Path
 
-from host_tools.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
-from host_tools.dbc import DEFAULT_DBC_PATH, load_user_database
-from host_tools.errors import CommandError, UsageError
-from host_tools.inspect import TrafficStats
-from host_tools.link import IDENTITY_TIMEOUT_S, CommandRejected, DeviceLink, resolve_sequence
-from host_tools.logs import LogRecorder, log_suffix
-from host_tools.sequence import format_sequence
+from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.logs import LogRecorder, log_suffix
+from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
+from host_tools.device.link import IDENTITY_TIMEOUT_S, CommandRejected, DeviceLink
+from host_tools.exceptions import CommandError, UsageError
+from host_tools.sequences.motions import format_sequence, resolve_sequence
+from host_tools.traffic.inspect import TrafficStats
 
 NAME = "run"
 HELP = "drive a device: check its identity, upload and start a sequence, record, stop, summarise"

@@ -8,10 +8,8 @@ import math
 import numpy as np
 
 from host_tools.error_config import load_error_config
-from host_tools.errors import UsageError
-from host_tools.motions import TERMS, format_axis_errors
-from host_tools.sequence import check_start, format_sequence
-from host_tools.validate import (
+from host_tools.exceptions import UsageError
+from host_tools.sequences.conditions import (
     NORM_DEFINITION,
     Validation,
     full_model_period,
@@ -20,6 +18,8 @@ from host_tools.validate import (
     term_values,
     validate_text,
 )
+from host_tools.sequences.motion_errors import TERMS, format_axis_errors
+from host_tools.sequences.motions import check_start, format_sequence
 
 NAME = "validate"
 HELP = "check a rotation sequence: closure, attitude, dwell, velocity and position conditions, winding"
@@ -227,7 +227,7 @@ def plot_validation(result: Validation, values: np.ndarray, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from host_tools.validate import phi_history
+    from host_tools.sequences.conditions import phi_history
 
     t, phi_b, int_phi_b = phi_history(result.motions, result.rate_rad_s, result.dwell_s, periods=2)
     phi = phi_b @ result.C_b_n.T * values[None, :, None]

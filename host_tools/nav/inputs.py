@@ -31,8 +31,8 @@ from typing import Iterator
 
 import numpy as np
 
-from host_tools.dbc import dbc_version, load_database
-from host_tools.errors import CommandError, UsageError
+from host_tools.contract.dbc import dbc_version, load_database
+from host_tools.exceptions import CommandError, UsageError
 from host_tools.nav.error_forcing import gimbal_rotation_p
 
 #: Default largest gap bridged by the hold rule, samples.
@@ -195,7 +195,7 @@ def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
 
 
 def load_stream(path: str | os.PathLike) -> ImuStream:
-    """Read a decoded npz, or decode a CAN log (any other suffix) through ``host_tools.decode``."""
+    """Read a decoded npz, or decode a CAN log (any other suffix) through ``host_tools.traffic.decode.decoder``."""
     where = os.fspath(path)
     if not Path(where).is_file():
         raise UsageError(f"{where}: no such file")
@@ -275,8 +275,8 @@ def _file_column(raw, path: str, info: zipfile.ZipInfo) -> FileColumn | None:
 
 
 def _decode_log(path: str):
-    """Decode a CAN log in memory with the batch decoder (``host_tools.decode``)."""
-    from host_tools.decode import decode_to_arrays
+    """Decode a CAN log in memory with the batch decoder (``host_tools.traffic.decode.decoder``)."""
+    from host_tools.traffic.decode.decoder import decode_to_arrays
     return decode_to_arrays(path)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from tqdm import tqdm
 
-from host_tools.errors import UsageError
+from host_tools.exceptions import UsageError
 from host_tools.nav import MODELS, NavErrors
 from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, contiguous_chunks, output_every_samples
 from host_tools.nav.linear import linear_model

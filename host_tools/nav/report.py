@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from host_tools.earth import NMI_M
-from host_tools.errors import UsageError
+from host_tools.exceptions import UsageError
 from host_tools.nav import NavErrors
 
 _CSV_COLUMNS = ("time_s", "phi_e_rad", "phi_n_rad", "phi_u_rad", "dvel_e_mps", "dvel_n_mps",

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, radii_of_curvature
-from host_tools.errors import UsageError
+from host_tools.exceptions import UsageError
 from host_tools.nav import NavErrors
 from host_tools.nav._numba_kernels import strapdown_chunk
 from host_tools.nav.inputs import ImuChunk, output_mask, sample_time_s

@@ -18,8 +18,8 @@ import can
 import numpy as np
 import pytest
 
-from host_tools.dbc import load_database
-from host_tools.sequence import parse_sequence
+from host_tools.contract.dbc import load_database
+from host_tools.sequences.motions import parse_sequence
 
 pytestmark = pytest.mark.vcan
 

@@ -1,0 +1,249 @@
+"""Recording and reading CAN logs, through python-can's own writers and readers only.
+
+Formats (python-can 4.6.1, measured round trip of classic and FD frames):
+
+- ``.asc`` (Vector ASCII), ``.blf`` (Vector binary), ``.log`` (candump -L): every
+  field kept (ID, data, FD and bit-rate-switch flags, timestamps; .asc and .blf give
+  timestamps relative to the start of the measurement);
+- ``.csv``: ID, data and timestamps kept, the FD flags lost (a 48-byte frame reads
+  back as a 48-byte frame, so decoding is unaffected);
+- ``.mf4`` (ASAM MDF 4), when asammdf is importable (``pip install -e '.[mf4]'``).
+
+``.trc`` drops FD frames and ``.db`` the FD flags, so they are not offered.
+
+Crash safety of :class:`LogRecorder` (the log is written as frames arrive and
+flushed to the operating system at least every ``flush_interval_s``):
+
+- text formats (.asc, .log, .csv): every frame is one line; a flush pushes the
+  file buffer out. A killed recorder leaves every line up to the last flush, and
+  at most one cut line, which :func:`read_log` reports instead of yielding;
+- .blf: python-can's BLFWriter keeps frames in a compression buffer until 128 KiB
+  have gathered and rewrites the file header only at ``stop()``. The recorder calls
+  the writer's ``_flush()`` (it writes the buffer out as one complete log container)
+  on every flush; BLFReader reads containers until end of file and ignores the
+  stale header, so a killed recorder's BLF reads back up to the last flush. A
+  container cut short by the kill is reported by :func:`read_log`;
+- .mf4: NOT crash-safe. asammdf holds the measurement and writes the file only at
+  ``stop()``; a killed recorder leaves an empty file (see ``CRASH_SAFE_SUFFIXES``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import struct
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
+
+from host_tools.exceptions import UsageError
+
+TEXT_SUFFIXES = (".asc", ".log", ".csv")
+CRASH_SAFE_SUFFIXES = (".asc", ".blf", ".log", ".csv")
+HAS_MF4 = importlib.util.find_spec("asammdf") is not None
+SUPPORTED_SUFFIXES = CRASH_SAFE_SUFFIXES + ((".mf4",) if HAS_MF4 else ())
+
+
+class LogReadError(Exception):
+    """A log could not be read to its end.
+
+    ``frame_index``: index of the first frame that could not be read (= the number of
+    frames read before it); ``time_s``: timestamp of the last frame read, None when
+    none was; ``reason``: what was wrong, one line.
+    """
+
+    def __init__(self, frame_index: int, time_s: float | None, reason: str):
+        self.frame_index = frame_index
+        self.time_s = time_s
+        self.reason = reason
+        at = "" if time_s is None else f" (t={time_s:.6f} s)"
+        super().__init__(f"stopped at frame {frame_index}{at}: {reason}")
+
+
+def log_suffix(path: str | Path) -> str:
+    """The log format of ``path`` from its suffix; UsageError when python-can cannot do it faithfully."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in SUPPORTED_SUFFIXES:
+        hint = " (.mf4 needs: pip install -e '.[mf4]')" if suffix == ".mf4" else ""
+        raise UsageError(
+            f"{path}: unsupported log format {suffix or '(no suffix)'!r}; "
+            f"use one of {', '.join(SUPPORTED_SUFFIXES)}{hint}"
+        )
+    return suffix
+
+
+class LogRecorder(can.Listener):
+    """A python-can listener that writes every frame to a log, crash-safe (see the module doc).
+
+    Frames are written as they arrive; a background thread flushes the writer at
+    least every ``flush_interval_s`` seconds. Safe to use from a ``can.Notifier``:
+    ``on_error`` keeps the notifier alive and remembers the error in ``errors``.
+    """
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
+        self.path = Path(path)
+        self.suffix = log_suffix(self.path)
+        self.crash_safe = self.suffix in CRASH_SAFE_SUFFIXES
+        try:
+            self._writer = can.Logger(self.path)
+        except OSError as exc:
+            raise UsageError(f"{self.path}: cannot write the log: {exc.strerror or exc}") from None
+        except (ImportError, NotImplementedError) as exc:  # python-can's mf4 writer without a working asammdf
+            raise UsageError(f"{self.path}: python-can cannot write {self.suffix} here: {exc}") from None
+        self.frames_written = 0
+        self.errors: list[BaseException] = []
+        self._lock = threading.Lock()
+        self._stopped = False
+        self._stop_flushing = threading.Event()
+        self._flush_interval_s = flush_interval_s
+        self._flush_writer()  # the file header is in the file before the first frame
+        self._flusher = threading.Thread(target=self._flush_loop, name=f"flush {self.path.name}", daemon=True)
+        self._flusher.start()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            if self._stopped:
+                return
+            self._writer.on_message_received(msg)
+            self.frames_written += 1
+
+    def on_error(self, exc: Exception) -> None:
+        """Called by the Notifier when a bus or listener raised: keep recording, remember it."""
+        self.errors.append(exc)
+
+    def flush(self) -> None:
+        """Push everything received so far to the operating system, then to the disk.
+
+        The fsync runs outside the lock, so a slow disk never holds up ``on_message_received``
+        (a process killed after the OS has the data loses nothing; fsync guards power loss).
+        """
+        with self._lock:
+            if self._stopped:
+                return
+            fd = self._flush_writer()
+        if fd is not None:
+            try:
+                os.fsync(fd)
+            except OSError:  # closed by a concurrent stop(), which has flushed everything itself
+                pass
+
+    def _flush_writer(self) -> int | None:
+        """Write the writer's buffers to the OS; the file descriptor to fsync, if any."""
+        if isinstance(self._writer, BLFWriter):
+            self._writer._flush()  # writes the pending frames as one complete container
+        file = getattr(self._writer, "file", None)
+        if not self.crash_safe or file is None or file.closed:
+            return None
+        file.flush()
+        return file.fileno()
+
+    def _flush_loop(self) -> None:
+        while not self._stop_flushing.wait(self._flush_interval_s):
+            self.flush()
+
+    def stop(self) -> None:
+        """Stop the flusher, write everything and close the log (idempotent)."""
+        self._stop_flushing.set()
+        if self._flusher is not threading.current_thread():
+            self._flusher.join(timeout=5.0)
+        with self._lock:
+            if self._stopped:
+                return
+            self._stopped = True
+            self._writer.stop()
+
+    def __enter__(self) -> LogRecorder:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.stop()
+
+
+def _blf_tail_problem(path: Path) -> str | None:
+    """Walk the BLF object headers (no decompression); say where the chain breaks, if it does."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(FILE_HEADER_STRUCT.size)
+        if len(head) < FILE_HEADER_STRUCT.size:
+            return None  # BLFReader itself fails on this; its message is clearer
+        pos = FILE_HEADER_STRUCT.unpack(head)[1]
+        while pos < size:
+            f.seek(pos)
+            base = f.read(OBJ_HEADER_BASE_STRUCT.size)
+            if len(base) < OBJ_HEADER_BASE_STRUCT.size:
+                return f"BLF object header at byte {pos} cut short (recorder killed or file truncated)"
+            signature, _, _, obj_size, _ = OBJ_HEADER_BASE_STRUCT.unpack(base)
+            if signature != b"LOBJ" or obj_size < OBJ_HEADER_BASE_STRUCT.size:
+                return f"no BLF object at byte {pos} (corrupt file)"
+            end = pos + obj_size + obj_size % 4
+            if end > size:
+                return f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
+            pos = end
+    return None
+
+
+def read_log(path: str | Path) -> Iterator[can.Message]:
+    """Yield the frames of a log through python-can's LogReader, in file order.
+
+    On a truncated or corrupt log it yields every frame it can read, then raises
+    :class:`LogReadError` (frame index, time of the last good frame, reason). A missing
+    file or an unsupported suffix raises UsageError.
+    """
+    path = Path(path)
+    suffix = log_suffix(path)
+    if not path.is_file():
+        raise UsageError(f"{path}: no such log file")
+    tail_problem = None
+    if suffix in TEXT_SUFFIXES and path.stat().st_size:
+        with path.open("rb") as f:
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                tail_problem = "last line cut short (recorder killed or file truncated)"
+    elif suffix == ".blf":
+        tail_problem = _blf_tail_problem(path)
+
+    count = 0
+    last_time_s = None
+    try:
+        reader = can.LogReader(path)
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
+    except Exception as exc:  # any failure of a third-party parser means a corrupt log
+        raise LogReadError(0, None, _describe(exc)) from None
+    frames = iter(reader)
+    pending = None  # held back one frame: a cut last line must not be yielded
+    try:
+        while True:
+            try:
+                msg = next(frames)
+            except StopIteration:
+                break
+            except Exception as exc:
+                if pending is not None:
+                    yield pending
+                    count, last_time_s = count + 1, pending.timestamp
+                also = f"; the file's {tail_problem}" if tail_problem else ""
+                raise LogReadError(count, last_time_s, _describe(exc) + also) from None
+            if pending is not None:
+                yield pending
+                count, last_time_s = count + 1, pending.timestamp
+            pending = msg
+    finally:
+        reader.stop()
+    if pending is not None:
+        if suffix in TEXT_SUFFIXES and tail_problem:
+            raise LogReadError(count, last_time_s, tail_problem)
+        yield pending
+        count, last_time_s = count + 1, pending.timestamp
+    if tail_problem:
+        raise LogReadError(count, last_time_s, tail_problem)
+
+
+def _describe(exc: Exception) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    if isinstance(exc, struct.error | UnicodeDecodeError):
+        return f"unreadable record ({type(exc).__name__}: {text})"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

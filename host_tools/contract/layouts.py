@@ -1,0 +1,176 @@
+"""Batch decoder: whole arrays of CAN payloads to physical signal values, with numpy.
+
+cantools decodes one frame at a time. Here the signal layouts (start bit, length,
+byte order, signedness, IEEE float, scale, offset) are read from the cantools
+database once, and an ``(n, L)`` uint8 array of payloads of one message is decoded
+column-wise. The result equals ``cantools.database.Message.decode(data,
+decode_choices=False)`` signal by signal, value and type (int signals as int64,
+scaled ones as float64), which tests/host_tools/contract/test_layouts.py proves by property
+tests; the scaling rule is cantools' own (``BaseConversion.factory``).
+
+Bit numbering (the DBC's, as cantools reads it): a little-endian (Intel) signal
+occupies bits ``start .. start+length-1`` of the payload read as one little-endian
+integer; a big-endian (Motorola) signal has its most significant bit at ``start``
+in the "sawtooth" numbering (bit ``start % 8`` of byte ``start // 8``) and runs on
+in network bit order (byte 0 first, MSB first).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from cantools.database.conversion import (
+    BaseConversion,
+    IdentityConversion,
+    LinearIntegerConversion,
+)
+
+_U64 = np.uint64
+
+
+@dataclass(frozen=True)
+class SignalLayout:
+    """Where one signal sits in the payload and how its raw value scales."""
+
+    name: str
+    start: int
+    length: int
+    byte_order: str  # "little_endian" or "big_endian"
+    is_signed: bool
+    is_float: bool
+    scale: int | float
+    offset: int | float
+    scaling: str  # "identity": raw; "integer": raw*scale+offset as int; "linear": as float
+
+    @classmethod
+    def from_cantools(cls, signal) -> SignalLayout:
+        conversion = BaseConversion.factory(signal.scale, signal.offset, None, signal.is_float)
+        if isinstance(conversion, IdentityConversion):
+            scaling = "identity"
+        elif isinstance(conversion, LinearIntegerConversion):
+            scaling = "integer"
+        else:
+            scaling = "linear"
+        return cls(signal.name, signal.start, signal.length, signal.byte_order, signal.is_signed,
+                   signal.is_float, conversion.scale, conversion.offset, scaling)
+
+    def _bit_span(self) -> tuple[int, int]:
+        """(first bit, one past the last bit) in sequential numbering: little-endian bit
+        order for Intel signals, network (MSB-first) order for Motorola signals."""
+        if self.byte_order == "little_endian":
+            return self.start, self.start + self.length
+        msb = 8 * (self.start // 8) + 7 - self.start % 8
+        return msb, msb + self.length
+
+    def raw(self, payloads: np.ndarray) -> np.ndarray:
+        """The raw bit field of every row as uint64 (sign and float not yet applied).
+
+        Fast path: one unaligned 8-byte load per row (a strided view) when an 8-byte word
+        of the payload holds the whole signal; else byte by byte.
+        """
+        first_bit, end_bit = self._bit_span()
+        first, last = first_bit // 8, (end_bit - 1) // 8
+        if last >= payloads.shape[1]:
+            raise ValueError(f"signal {self.name} ends in byte {last}, beyond {payloads.shape[1]}-byte payloads")
+        mask = _U64((1 << self.length) - 1) if self.length < 64 else _U64(0xFFFFFFFFFFFFFFFF)
+        width = payloads.shape[1]
+        window = min(first, width - 8)  # an 8-byte word of each row that holds the whole signal, if one does
+        if window >= 0 and last - window < 8 and payloads.flags.c_contiguous:
+            endian = "<" if self.byte_order == "little_endian" else ">"
+            word = np.ndarray((len(payloads),), dtype=f"{endian}u8", buffer=payloads, offset=window,
+                              strides=(width,)).astype(_U64)
+            if self.byte_order == "little_endian":
+                return (word >> _U64(first_bit - 8 * window)) & mask
+            return (word >> _U64(8 * (window + 8) - end_bit)) & mask
+        columns = [payloads[:, b].astype(_U64) for b in range(first, last + 1)]
+        if self.byte_order == "little_endian":
+            shift = first_bit % 8
+            acc = np.zeros(len(payloads), dtype=_U64)
+            for j, column in enumerate(columns[:8]):
+                acc |= column << _U64(8 * j)
+            acc >>= _U64(shift)
+            if len(columns) == 9:
+                acc |= columns[8] << _U64(64 - shift)
+        else:
+            shift = 8 * (last + 1) - end_bit
+            acc = np.zeros(len(payloads), dtype=_U64)
+            for column in columns[:8]:
+                acc = (acc << _U64(8)) | column
+            if len(columns) == 9:
+                acc = (acc << _U64(8 - shift)) | (columns[8] >> _U64(shift))
+            else:
+                acc >>= _U64(shift)
+        return acc & mask
+
+    def decode(self, payloads: np.ndarray) -> np.ndarray:
+        """Physical values of every row, as cantools' decode(decode_choices=False) gives them."""
+        raw = self.raw(payloads)
+        if self.is_float:
+            if self.length == 32:
+                value = raw.astype(np.uint32).view(np.float32).astype(np.float64)
+            elif self.length == 64:
+                value = raw.view(np.float64)
+            else:
+                raise ValueError(f"signal {self.name}: a float signal must be 32 or 64 bits")
+        elif self.is_signed:
+            if self.length == 64:
+                value = raw.view(np.int64)
+            else:
+                sign = np.int64(1 << (self.length - 1))
+                value = (raw.astype(np.int64) ^ sign) - sign
+        elif self.length == 64:
+            value = raw  # uint64: would not fit int64
+        else:
+            value = raw.astype(np.int64)
+        if self.scaling == "identity":
+            return value
+        if self.scaling == "integer":
+            bound = (1 << self.length) * abs(self.scale) + abs(self.offset)
+            if bound < 2**63:
+                return value.astype(np.int64) * np.int64(self.scale) + np.int64(self.offset)
+            return np.array([int(v) * self.scale + self.offset for v in value.tolist()], dtype=object)
+        if isinstance(self.scale, int) and not self.is_float:
+            # an integer scale with a fractional offset: cantools multiplies the integers
+            # exactly and rounds once when it adds the offset; so must we
+            if (1 << self.length) * abs(self.scale) < 2**63:
+                return (value.astype(np.int64) * np.int64(self.scale)).astype(np.float64) + self.offset
+            return np.array([int(v) * self.scale + self.offset for v in value.tolist()], dtype=np.float64)
+        return value.astype(np.float64) * self.scale + self.offset
+
+
+@dataclass(frozen=True)
+class MessageLayout:
+    """The layouts of one message's signals, read once from the cantools database."""
+
+    name: str
+    frame_id: int
+    length: int
+    is_fd: bool
+    signals: tuple[SignalLayout, ...]
+
+    @classmethod
+    def from_cantools(cls, message) -> MessageLayout:
+        if message.is_multiplexed():
+            raise ValueError(f"message {message.name} is multiplexed; the batch decoder does not do multiplexing")
+        return cls(message.name, message.frame_id, message.length, message.is_fd,
+                   tuple(SignalLayout.from_cantools(s) for s in message.signals))
+
+    def signal(self, name: str) -> SignalLayout:
+        for s in self.signals:
+            if s.name == name:
+                return s
+        raise KeyError(f"{self.name} has no signal {name}")
+
+    def decode(self, payloads: np.ndarray, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Decode an ``(n, length)`` uint8 array: {signal name: (n,) array}, all signals or ``names``."""
+        payloads = np.asarray(payloads, dtype=np.uint8)
+        if payloads.ndim != 2 or payloads.shape[1] != self.length:
+            raise ValueError(f"{self.name}: payloads must be (n, {self.length}), not {payloads.shape}")
+        wanted = self.signals if names is None else tuple(self.signal(n) for n in names)
+        return {s.name: s.decode(payloads) for s in wanted}
+
+
+def database_layouts(db) -> dict[int, MessageLayout]:
+    """{frame ID: MessageLayout} of every message of a cantools database."""
+    return {m.frame_id: MessageLayout.from_cantools(m) for m in db.messages}

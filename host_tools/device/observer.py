@@ -1,0 +1,272 @@
+"""The device's state timeline, from its own frames: which motion ran when, dwells, faults.
+
+Two clocks are kept apart:
+
+- *device time*: the device's simulation clock, read from its IMU sample counter. The
+  DBC (ImuSync.SampleCounter) defines sample time = SampleCounter / ImuRate; a status
+  frame is placed at the time of the latest IMU sample received before it. This is
+  the clock an emulator running faster than real time runs on, and the clock of the
+  decoded IMU table (``docs/decoded-format.md``, ``imu_time_s``).
+- *wall time*: the frame's timestamp (the receiving host's or the log's clock).
+
+DeviceStatus (10 Hz) gives State, Phase, Motion, StepIndex, Attitude and the fault
+bits; a new segment starts whenever one of (State, Phase, Motion, StepIndex) changes,
+so segment boundaries are known to one status period (100 ms of device time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import can
+
+from host_tools.contract.e2e import crc_ok
+
+#: The DeviceStatus fault bits, in DBC order.
+FAULT_SIGNALS = ("FaultWatchdog", "FaultTravelLimit", "FaultImuSaturation", "FaultTxFailure", "FaultBusOff")
+CLASSIC_COUNTER_MODULUS = 1 << 12  # ImuClassic* Counter: low 12 bits of the sample counter
+
+
+class DeviceClock:
+    """Device time from the IMU sample counter (DBC: sample time = SampleCounter / ImuRate).
+
+    Fed with the full counter (ImuSync.SampleCounter, ImuFd.Counter) and the 12-bit
+    classic counter (ImuClassicGimbal.Counter), which is unwrapped against the last
+    full counter. ``time_s`` is None until a rate and a counter are known.
+    """
+
+    def __init__(self) -> None:
+        self.rate_hz: float | None = None
+        self.sample_counter: int | None = None
+        self._first: tuple[float, int] | None = None  # (wall_s, counter) of the first sample seen
+        self._last: tuple[float, int] | None = None
+
+    def on_full_counter(self, counter: int, wall_s: float, rate_hz: float | None = None) -> None:
+        if rate_hz:
+            self.rate_hz = float(rate_hz)
+        self._set(int(counter), wall_s)
+
+    def on_classic_counter(self, low_bits: int, wall_s: float) -> None:
+        if self.sample_counter is None:
+            return  # no full counter yet: a 12-bit counter alone cannot be placed
+        step = (int(low_bits) - self.sample_counter) % CLASSIC_COUNTER_MODULUS
+        if step > CLASSIC_COUNTER_MODULUS // 2:
+            step -= CLASSIC_COUNTER_MODULUS   # nearer behind than ahead: an older sample
+        self._set(self.sample_counter + step, wall_s)
+
+    def _set(self, counter: int, wall_s: float) -> None:
+        if self.sample_counter is not None and counter < self.sample_counter:
+            return  # an older sample arriving late (or a counter from before a reset) never moves time back
+        self.sample_counter = counter
+        if self._first is None:
+            self._first = (wall_s, counter)
+        self._last = (wall_s, counter)
+
+    @property
+    def time_s(self) -> float | None:
+        """Device time of the latest sample, s (counter / rate)."""
+        if self.rate_hz is None or self.sample_counter is None:
+            return None
+        return self.sample_counter / self.rate_hz
+
+    def device_span_s(self) -> float | None:
+        """Device time elapsed between the first and the latest sample seen, s."""
+        if self.rate_hz is None or self._first is None:
+            return None
+        return (self._last[1] - self._first[1]) / self.rate_hz
+
+    def wall_span_s(self) -> float | None:
+        """Wall time elapsed between the first and the latest sample seen, s."""
+        return None if self._first is None else self._last[0] - self._first[0]
+
+    def speed_ratio(self) -> float | None:
+        """Device time per wall time over the samples seen (1.0 for a real-time device)."""
+        device, wall = self.device_span_s(), self.wall_span_s()
+        if device is None or not wall or wall <= 0:
+            return None
+        return device / wall
+
+
+@dataclass
+class Segment:
+    """A stretch of constant (State, Phase, Motion, StepIndex).
+
+    Times in s: ``start_s``/``end_s`` on the device clock (None when the device sent no
+    IMU counter yet), ``start_wall_s``/``end_wall_s`` on the wall clock. ``end`` is the
+    time of the first status frame of the next segment, or of the last frame seen.
+    """
+
+    state: str
+    phase: str
+    motion: str | None
+    step_index: int
+    attitude: str
+    sequence_id: str
+    start_s: float | None
+    start_wall_s: float
+    end_s: float | None = None
+    end_wall_s: float | None = None
+
+    @property
+    def duration_s(self) -> float | None:
+        """Duration on the device clock, s (None without device time)."""
+        if self.start_s is None or self.end_s is None:
+            return None
+        return self.end_s - self.start_s
+
+    @property
+    def duration_wall_s(self) -> float:
+        return (self.end_wall_s if self.end_wall_s is not None else self.start_wall_s) - self.start_wall_s
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """A fault bit that rose (``active``) or cleared, at device time ``time_s`` / wall ``wall_s``."""
+
+    fault: str
+    active: bool
+    time_s: float | None
+    wall_s: float
+
+
+class StateTimeline:
+    """Segments and fault events from a stream of decoded DeviceStatus frames."""
+
+    def __init__(self) -> None:
+        self.segments: list[Segment] = []
+        self.faults: list[FaultEvent] = []
+        self.last_status: dict | None = None
+        self.status_frames = 0          # DeviceStatus frames added so far
+        self._fault_bits = dict.fromkeys(FAULT_SIGNALS, 0)
+
+    def add_status(self, signals: dict, wall_s: float, device_s: float | None) -> None:
+        """One DeviceStatus, decoded with choices (State, Phase, Motion, ... as names)."""
+        state, phase = str(signals["State"]), str(signals["Phase"])
+        motion = str(signals["Motion"]) if phase == "ROTATING" else None
+        step = int(signals["StepIndex"])
+        current = self.segments[-1] if self.segments else None
+        if current is not None:
+            current.end_s, current.end_wall_s = device_s, wall_s
+        if current is None or (current.state, current.phase, current.motion, current.step_index) != (
+            state, phase, motion, step
+        ):
+            self.segments.append(Segment(
+                state=state, phase=phase, motion=motion, step_index=step,
+                attitude=str(signals["Attitude"]), sequence_id=str(signals["SequenceId"]),
+                start_s=device_s, start_wall_s=wall_s, end_s=device_s, end_wall_s=wall_s,
+            ))
+        for name in FAULT_SIGNALS:
+            bit = int(signals[name])
+            if bit != self._fault_bits[name]:
+                self.faults.append(FaultEvent(name, bool(bit), device_s, wall_s))
+                self._fault_bits[name] = bit
+        self.last_status = signals
+        self.status_frames += 1
+
+    @property
+    def state(self) -> str | None:
+        """The latest State reported, or None before the first DeviceStatus."""
+        return None if self.last_status is None else str(self.last_status["State"])
+
+    def motions(self) -> list[Segment]:
+        """The motions performed (Phase ROTATING), in order, one segment per motion.
+
+        A motion during which the State changed (RUNNING -> STOPPING: STOP finishes the
+        motion in progress) is one motion: its segments are joined, State the first one's.
+        """
+        merged: list[Segment] = []
+        previous = None
+        for seg in self.segments:
+            if seg.phase == "ROTATING":
+                if previous is not None and (previous.motion, previous.step_index) == (seg.motion, seg.step_index):
+                    merged[-1] = replace(merged[-1], end_s=seg.end_s, end_wall_s=seg.end_wall_s)
+                else:
+                    merged.append(replace(seg))
+            previous = seg if seg.phase == "ROTATING" else None
+        return merged
+
+    def dwells(self) -> list[Segment]:
+        """The dwells (Phase DWELL), in order."""
+        return [s for s in self.segments if s.phase == "DWELL"]
+
+    def faults_seen(self) -> list[str]:
+        """Names of the faults that were active at some point, in the order they first rose."""
+        seen: list[str] = []
+        for event in self.faults:
+            if event.active and event.fault not in seen:
+                seen.append(event.fault)
+        return seen
+
+    def format_lines(self) -> list[str]:
+        """A table of the segments, times in s on the device clock ("-" where it was not yet known).
+
+        Without any device time (no IMU frames) the wall clock is used, from the first frame.
+        """
+        if not self.segments:
+            return ["no DeviceStatus frame: no state timeline"]
+        device = any(seg.start_s is not None for seg in self.segments)
+        lines = [f"{'start_s':>10} {'end_s':>10} {'dur_s':>8}  state     phase     step motion"
+                 f"  ({'device' if device else 'wall'} clock)"]
+        t0 = 0.0 if device else self.segments[0].start_wall_s
+        for seg in self.segments:
+            if device:
+                start, end, dur = seg.start_s, seg.end_s, seg.duration_s
+            else:
+                start, end, dur = seg.start_wall_s - t0, seg.end_wall_s - t0, seg.duration_wall_s
+            lines.append(f"{_fmt_s(start):>10} {_fmt_s(end):>10} {_fmt_s(dur):>8}  {seg.state:<9} "
+                         f"{seg.phase:<9} {seg.step_index:>4} {seg.motion or '-'}")
+        for event in self.faults:
+            when = event.time_s if device else event.wall_s - t0
+            lines.append(f"{_fmt_s(when):>10}  fault {event.fault} {'raised' if event.active else 'cleared'}")
+        return lines
+
+
+def _fmt_s(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def is_intact(message, msg: can.Message) -> bool:
+    """True when ``msg`` has the length of the DBC ``message`` and a Crc that passes the rule."""
+    return len(msg.data) == message.length and crc_ok(msg.arbitration_id, msg.data)
+
+
+class DeviceObserver:
+    """Feeds a device's frames (live or from a log) into a ``DeviceClock`` and a ``StateTimeline``.
+
+    Frames failing their CRC are ignored here (``inspect`` counts them). Only the
+    messages that carry time or state are decoded (cantools), so this keeps up with
+    an emulator running faster than real time.
+    """
+
+    CLOCK_MESSAGES = ("ImuSync", "ImuFd", "ImuClassicGimbal")
+
+    def __init__(self, db) -> None:
+        self.clock = DeviceClock()
+        self.timeline = StateTimeline()
+        self._by_id = {
+            db.get_message_by_name(name).frame_id: db.get_message_by_name(name)
+            for name in (*self.CLOCK_MESSAGES, "DeviceStatus")
+        }
+
+    def on_message(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return
+        message = self._by_id.get(msg.arbitration_id)
+        if message is not None and is_intact(message, msg):
+            self.on_intact_message(msg)
+
+    def on_intact_message(self, msg: can.Message) -> None:
+        """A frame of one of the observed messages whose length and CRC the caller checked."""
+        message = self._by_id[msg.arbitration_id]
+        name = message.name
+        if name == "DeviceStatus":
+            signals = message.decode(msg.data, decode_choices=True)
+            self.timeline.add_status(signals, msg.timestamp, self.clock.time_s)
+            return
+        raw = message.decode(msg.data, decode_choices=False, scaling=False)
+        if name == "ImuSync":
+            self.clock.on_full_counter(raw["SampleCounter"], msg.timestamp, raw["ImuRate"])
+        elif name == "ImuFd":
+            self.clock.on_full_counter(raw["Counter"], msg.timestamp)
+        else:
+            self.clock.on_classic_counter(raw["Counter"], msg.timestamp)

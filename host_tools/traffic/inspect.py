@@ -1,0 +1,341 @@
+"""What a device sent, per message: rates, period jitter, counters, CRCs, gaps, bus load.
+
+``TrafficStats`` is fed one CAN stream in arrival order (a log read through
+``host_tools.canbus.logs.read_log``, or live from a bus) and keeps constant memory: frames
+are buffered in chunks, their CRCs checked in one vectorised call per message
+(``host_tools.contract.e2e.batch_crc_ok``), then folded into per-message accumulators.
+
+Definitions (per message of the DBC):
+
+- *rate*: (frames - 1) / (last - first timestamp), Hz, on the clock of the
+  timestamps. Log timestamps are the recorder's wall clock: for an emulator running
+  faster than real time these are wall rates (the report says so when the device's
+  sample counter and wall time disagree, see ``host_tools.device.observer.DeviceClock``);
+- *period jitter*: the standard deviation and the 99th percentile of
+  |period - mean period| (the periods go into log-spaced histogram bins, 0.23 %
+  wide, so the percentile is exact to that);
+- *corrupt*: frames with a wrong length or a Crc that fails the DBC's rule;
+- *counter errors*: intact frames whose Counter is not the previous one + 1 (mod
+  2^bits); a corrupt frame takes its slot, so it is not also counted as lost;
+- *lost*: frames missing by the counter (a jump of k > 1 is k - 1 lost frames, for
+  jumps up to half the counter's range; beyond that it is only a counter error);
+- *gaps*: the number of places where frames were lost;
+- *bus load*: the bus time of every frame seen, worst-case bit stuffing counted
+  (``host_tools.traffic.busload.frame_time_s``), over the span of the timestamps; compared
+  with the DBC's budget (``host_tools.traffic.busload.bus_budget``) for the IMU format and
+  rate the device reported. With a device faster than real time the wall-clock load
+  is that many times the real-time one, so the load per second of device time is
+  given too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from host_tools.contract.e2e import batch_crc_ok
+from host_tools.device.observer import DeviceObserver
+from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
+
+CHUNK_FRAMES = 8192
+_PERIOD_EDGES_S = np.logspace(-6, 2, 8 * 1000 + 1)   # 1 us .. 100 s, 1000 bins per decade
+_PERIOD_CENTRES_S = np.sqrt(_PERIOD_EDGES_S[:-1] * _PERIOD_EDGES_S[1:])
+SPEED_NOTE_TOLERANCE = 0.05   # |device time / wall time - 1| beyond which the report warns
+DEFAULT_BITRATE = 500_000       # bit/s, nominal (arbitration) rate assumed for the bus load
+DEFAULT_DATA_BITRATE = 2_000_000  # bit/s, CAN FD data phase
+
+
+@dataclass
+class MessageStats:
+    """Accumulated figures of one DBC message (see the module docstring)."""
+
+    name: str
+    frame_id: int
+    length: int
+    cycle_s: float | None
+    counter_modulus: int
+    frames: int = 0
+    bus_time_s: float = 0.0      # worst-case bus time of its frames
+    corrupt: int = 0
+    counter_errors: int = 0
+    lost: int = 0
+    gaps: int = 0
+    first_s: float | None = None
+    last_s: float | None = None
+    _prev_counter: int | None = None
+    _period_hist: np.ndarray = field(default_factory=lambda: np.zeros(len(_PERIOD_CENTRES_S), np.int64))
+    _period_n: int = 0
+    _period_mean: float = 0.0
+    _period_m2: float = 0.0      # sum of squared deviations from the mean (Chan et al.'s merge)
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self.frames < 2 or self.last_s == self.first_s:
+            return None
+        return (self.frames - 1) / (self.last_s - self.first_s)
+
+    @property
+    def mean_period_s(self) -> float | None:
+        return self._period_mean if self._period_n else None
+
+    @property
+    def jitter_std_s(self) -> float | None:
+        if self._period_n < 2:
+            return None
+        return float(np.sqrt(self._period_m2 / self._period_n))
+
+    @property
+    def jitter_p99_s(self) -> float | None:
+        """99th percentile of |period - mean period|, to the histogram's bin width."""
+        if self._period_n < 2:
+            return None
+        deviation = np.abs(_PERIOD_CENTRES_S - self.mean_period_s)
+        order = np.argsort(deviation)
+        cumulative = np.cumsum(self._period_hist[order])
+        return float(deviation[order][np.searchsorted(cumulative, 0.99 * cumulative[-1])])
+
+    def add_periods(self, periods_s: np.ndarray) -> None:
+        if periods_s.size == 0:
+            return
+        n_a, n_b = self._period_n, periods_s.size
+        mean_b = float(periods_s.mean())
+        delta = mean_b - self._period_mean
+        self._period_n = n_a + n_b
+        self._period_mean += delta * n_b / self._period_n
+        self._period_m2 += float(np.square(periods_s - mean_b).sum()) + delta * delta * n_a * n_b / self._period_n
+        clipped = np.clip(periods_s, _PERIOD_EDGES_S[0], _PERIOD_EDGES_S[-1] * 0.999999)
+        self._period_hist += np.histogram(clipped, bins=_PERIOD_EDGES_S)[0]
+
+    def add_counters(self, counters: np.ndarray, intact: np.ndarray) -> None:
+        """Fold the Counter values of consecutive frames (corrupt ones take their slot)."""
+        m = self.counter_modulus
+        counters = counters.astype(np.int64)
+        good = np.flatnonzero(intact)
+        if good.size == 0:
+            if self._prev_counter is not None:
+                self._prev_counter = (self._prev_counter + counters.size) % m
+            return
+        # a corrupt frame's counter is taken as the one expected in its slot
+        index = np.arange(counters.size)
+        last_good = np.maximum.accumulate(np.where(intact, index, -1))
+        expected = counters.copy()
+        after = last_good >= 0
+        expected[after] = (counters[last_good[after]] + index[after] - last_good[after]) % m
+        if self._prev_counter is None:
+            expected = expected[good[0]:]   # nothing to place the corrupt frames before the first intact one
+            sequence = expected
+        else:
+            head = ~after
+            expected[head] = (self._prev_counter + index[head] + 1) % m
+            sequence = np.concatenate(([self._prev_counter], expected))
+        step = np.diff(sequence) % m
+        bad = step != 1
+        self.counter_errors += int(bad.sum())
+        jumps = step[bad & (step > 1) & (step <= m // 2)]
+        self.lost += int((jumps - 1).sum())
+        self.gaps += int(jumps.size)
+        self._prev_counter = int(expected[-1])
+
+
+@dataclass
+class InspectReport:
+    """The figures of one stream: per message, unknown IDs, clocks, timeline."""
+
+    messages: list[MessageStats]
+    unknown: dict[int, int]
+    error_frames: int
+    remote_frames: int
+    frames: int
+    first_s: float | None
+    last_s: float | None
+    observer: DeviceObserver
+    bus_time_s: float
+    bitrate: float
+    data_bitrate: float
+    db: object
+
+    @property
+    def span_s(self) -> float:
+        return 0.0 if self.first_s is None else self.last_s - self.first_s
+
+    def by_name(self, name: str) -> MessageStats:
+        return next(m for m in self.messages if m.name == name)
+
+    def speed_note(self) -> str | None:
+        """A warning line when the device's sample counter ran at another pace than wall time."""
+        ratio = self.observer.clock.speed_ratio()
+        if ratio is None or abs(ratio - 1.0) <= SPEED_NOTE_TOLERANCE:
+            return None
+        return (f"note: the device's sample counter advanced {self.observer.clock.device_span_s():.3f} s "
+                f"in {self.observer.clock.wall_span_s():.3f} s of wall time ({ratio:.2f}x): the device runs "
+                f"faster or slower than real time, so rates and periods below are wall-clock figures")
+
+    def format_table(self) -> list[str]:
+        """One line per message that appears in the stream (frames, rates, integrity)."""
+        header = (f"{'message':<17}{'id':>6}{'frames':>9}{'rate_hz':>9}{'dbc_hz':>8}{'jit_std_ms':>11}"
+                  f"{'jit_p99_ms':>11}{'corrupt':>8}{'cnt_err':>8}{'lost':>7}{'gaps':>6}")
+        lines = [header]
+        for m in self.messages:
+            if not m.frames:
+                continue
+            lines.append(
+                f"{m.name:<17}{m.frame_id:>#6x}{m.frames:>9}{_fmt(m.rate_hz, 1):>9}"
+                f"{_fmt(1.0 / m.cycle_s if m.cycle_s else None, 1):>8}{_fmt_ms(m.jitter_std_s):>11}"
+                f"{_fmt_ms(m.jitter_p99_s):>11}{m.corrupt:>8}{m.counter_errors:>8}{m.lost:>7}{m.gaps:>6}"
+            )
+        return lines
+
+    def measured_load(self) -> float | None:
+        """Fraction of the bus time the frames took, over the span of their timestamps."""
+        return self.bus_time_s / self.span_s if self.span_s > 0 else None
+
+    def _fd_seen(self) -> bool:
+        return any(m.frames for m in self.messages if m.name == "ImuFd")
+
+    def budget_load(self) -> float:
+        """The DBC's cyclic load for the IMU format seen and the rate ImuSync reported."""
+        rows = bus_budget(self.db, self.bitrate, self.data_bitrate, imu_rate_hz=self.observer.clock.rate_hz,
+                          imu_format="fd" if self._fd_seen() else "classic")
+        return total_load(rows)
+
+    def format_load(self) -> list[str]:
+        rates = f"{self.bitrate / 1e3:g} kbit/s" + (f", FD data {self.data_bitrate / 1e6:g} Mbit/s"
+                                                     if self._fd_seen() else "")
+        measured = self.measured_load()
+        lines = [f"bus load at {rates} (worst-case stuffing): measured "
+                 f"{'-' if measured is None else f'{measured:.1%}'} of wall time; "
+                 f"DBC budget {self.budget_load():.1%} (limit {BUDGET_FRACTION:.0%})"]
+        ratio = self.observer.clock.speed_ratio()
+        if measured is not None and ratio and abs(ratio - 1.0) > SPEED_NOTE_TOLERANCE:
+            lines.append(f"  per second of device time: {measured / ratio:.1%} "
+                         f"(the device ran {ratio:.2f}x real time)")
+        return lines
+
+    def format_unknown(self) -> str:
+        if not self.unknown:
+            return "unknown IDs: none"
+        listed = ", ".join(f"0x{i:03X} ({n} frames)" for i, n in sorted(self.unknown.items()))
+        return f"unknown IDs: {listed}"
+
+
+def _fmt(value: float | None, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _fmt_ms(value_s: float | None) -> str:
+    return "-" if value_s is None else f"{value_s * 1e3:.3f}"
+
+
+class TrafficStats:
+    """Fold a CAN stream, frame by frame in arrival order, into an ``InspectReport``.
+
+    Call it (or ``on_message_received``) with each frame; ``report()`` flushes and
+    returns the figures (it may be called again after more frames).
+    """
+
+    def __init__(self, db, chunk_frames: int = CHUNK_FRAMES, bitrate: float = DEFAULT_BITRATE,
+                 data_bitrate: float = DEFAULT_DATA_BITRATE):
+        self.db = db
+        self.bitrate, self.data_bitrate = bitrate, data_bitrate
+        self._frame_time_s: dict[tuple, float] = {}
+        self._unknown_bus_time_s = 0.0
+        self.chunk_frames = chunk_frames
+        self.observer = DeviceObserver(db)
+        self._stats: dict[int, MessageStats] = {}
+        self._messages = {}
+        for message in sorted(db.messages, key=lambda m: m.frame_id):
+            counter = message.get_signal_by_name("Counter")
+            self._messages[message.frame_id] = message
+            self._stats[message.frame_id] = MessageStats(
+                name=message.name, frame_id=message.frame_id, length=message.length,
+                cycle_s=message.cycle_time / 1000.0 if message.cycle_time else None,
+                counter_modulus=1 << counter.length,
+            )
+        self._observed_ids = {db.get_message_by_name(n).frame_id
+                              for n in (*DeviceObserver.CLOCK_MESSAGES, "DeviceStatus")}
+        self._pending: list[can.Message] = []
+        self._unknown: dict[int, int] = {}
+        self._error_frames = 0
+        self._remote_frames = 0
+        self._frames = 0
+        self._first_s: float | None = None
+        self._last_s: float | None = None
+
+    def __call__(self, msg: can.Message) -> None:
+        self._pending.append(msg)
+        if len(self._pending) >= self.chunk_frames:
+            self._flush()
+
+    on_message_received = __call__
+
+    def _flush(self) -> None:
+        frames, self._pending = self._pending, []
+        if not frames:
+            return
+        self._frames += len(frames)
+        if self._first_s is None:
+            self._first_s = frames[0].timestamp
+        self._last_s = frames[-1].timestamp
+        by_id: dict[int, list[int]] = {}
+        for i, msg in enumerate(frames):
+            if msg.is_error_frame:
+                self._error_frames += 1
+            elif msg.is_remote_frame:
+                self._remote_frames += 1
+            elif msg.is_extended_id or msg.arbitration_id not in self._stats:
+                self._unknown[msg.arbitration_id] = self._unknown.get(msg.arbitration_id, 0) + 1
+                self._unknown_bus_time_s += self._bus_time_s(msg)
+            else:
+                by_id.setdefault(msg.arbitration_id, []).append(i)
+        intact_of: dict[int, bool] = {}
+        for frame_id, indices in by_id.items():
+            intact_of.update(self._fold_message(frame_id, [frames[i] for i in indices], indices))
+        for i, msg in enumerate(frames):
+            if intact_of.get(i) and msg.arbitration_id in self._observed_ids:
+                self.observer.on_intact_message(msg)
+
+    def _fold_message(self, frame_id: int, frames: list[can.Message], indices: list[int]) -> dict[int, bool]:
+        stats = self._stats[frame_id]
+        message = self._messages[frame_id]
+        n = len(frames)
+        stats.frames += n
+        stats.bus_time_s += sum(self._bus_time_s(f) for f in frames)
+        times = np.fromiter((f.timestamp for f in frames), np.float64, n)
+        if stats.last_s is not None:
+            stats.add_periods(np.diff(np.concatenate(([stats.last_s], times))))
+        else:
+            stats.first_s = float(times[0])
+            stats.add_periods(np.diff(times))
+        stats.last_s = float(times[-1])
+        right_length = np.fromiter((len(f.data) == stats.length for f in frames), bool, n)
+        intact = np.zeros(n, bool)
+        counters = np.zeros(n, np.int64)
+        if right_length.any():
+            good = np.flatnonzero(right_length)
+            payloads = np.frombuffer(b"".join(bytes(frames[i].data) for i in good), np.uint8).reshape(-1, stats.length)
+            intact[good] = batch_crc_ok(frame_id, payloads)
+            for i in np.flatnonzero(intact):
+                counters[i] = message.decode(frames[i].data, decode_choices=False, scaling=False)["Counter"]
+        stats.corrupt += int(n - intact.sum())
+        stats.add_counters(counters, intact)
+        return {index: bool(ok) for index, ok in zip(indices, intact)}
+
+    def _bus_time_s(self, msg: can.Message) -> float:
+        key = (len(msg.data), msg.is_fd, msg.is_extended_id, msg.bitrate_switch)
+        if key not in self._frame_time_s:
+            self._frame_time_s[key] = frame_time_s(len(msg.data), msg.is_fd, self.bitrate, self.data_bitrate,
+                                                   extended_id=msg.is_extended_id,
+                                                   bitrate_switch=msg.bitrate_switch)
+        return self._frame_time_s[key]
+
+    def report(self) -> InspectReport:
+        self._flush()
+        return InspectReport(
+            messages=list(self._stats.values()), unknown=dict(self._unknown),
+            error_frames=self._error_frames, remote_frames=self._remote_frames, frames=self._frames,
+            first_s=self._first_s, last_s=self._last_s, observer=self.observer,
+            bus_time_s=self._unknown_bus_time_s + sum(m.bus_time_s for m in self._stats.values()),
+            bitrate=self.bitrate, data_bitrate=self.data_bitrate, db=self.db,
+        )

@@ -1,0 +1,80 @@
+"""host_tools.device.observer: device clock from the IMU sample counter, state segments, faults."""
+
+from host_tools.contract.dbc import load_database
+from host_tools.device.observer import DeviceClock, DeviceObserver, StateTimeline
+from tests.helpers.synth_frames import encoded_frame, imu_stream
+
+
+def _status(state="RUNNING", phase="DWELL", motion="NONE", step=0, attitude="A", **faults):
+    signals = {"State": state, "Phase": phase, "Motion": motion, "StepIndex": step, "Attitude": attitude,
+               "SequenceId": "OPT8", "FaultWatchdog": 0, "FaultTravelLimit": 0, "FaultImuSaturation": 0,
+               "FaultTxFailure": 0, "FaultBusOff": 0}
+    signals.update(faults)
+    return signals
+
+
+def test_clock_unwraps_the_12_bit_classic_counter_against_the_full_counter():
+    clock = DeviceClock()
+    clock.on_classic_counter(5, 0.0)
+    assert clock.time_s is None                      # a 12-bit counter alone cannot be placed
+    clock.on_full_counter(4095, 0.0, rate_hz=200)
+    clock.on_classic_counter(0, 0.005)               # wrapped: sample 4096
+    clock.on_classic_counter(3, 0.020)               # sample 4099
+    assert clock.sample_counter == 4099
+    assert clock.time_s == 4099 / 200
+    clock.on_classic_counter(1, 0.021)               # late, older sample: time never moves back
+    assert clock.sample_counter == 4099
+
+
+def test_clock_speed_ratio_is_device_time_over_wall_time():
+    clock = DeviceClock()
+    clock.on_full_counter(0, 10.0, rate_hz=100)
+    clock.on_full_counter(1000, 11.0)                # 10 s of device time in 1 s of wall time
+    assert clock.device_span_s() == 10.0
+    assert clock.speed_ratio() == 10.0
+
+
+def test_segments_change_on_state_phase_motion_or_step_and_end_at_the_next_one():
+    tl = StateTimeline()
+    tl.add_status(_status("IDLE", "HOLD"), 0.0, 0.0)
+    tl.add_status(_status("IDLE", "HOLD"), 0.1, 0.1)
+    tl.add_status(_status("RUNNING", "ROTATING", "Az+", 0), 0.2, 0.2)
+    tl.add_status(_status("RUNNING", "ROTATING", "Az+", 0), 0.3, 1.2)
+    tl.add_status(_status("RUNNING", "DWELL", "NONE", 0, "D"), 0.4, 2.2)
+    tl.add_status(_status("RUNNING", "ROTATING", "Dz-", 1, "D"), 0.5, 3.2)
+    tl.add_status(_status("STOPPING", "ROTATING", "Dz-", 1, "D"), 0.6, 4.2)
+    tl.add_status(_status("IDLE", "HOLD", "NONE", 1, "A"), 0.7, 5.2)
+    assert [(s.state, s.phase, s.motion) for s in tl.segments] == [
+        ("IDLE", "HOLD", None), ("RUNNING", "ROTATING", "Az+"), ("RUNNING", "DWELL", None),
+        ("RUNNING", "ROTATING", "Dz-"), ("STOPPING", "ROTATING", "Dz-"), ("IDLE", "HOLD", None),
+    ]
+    az, = [m for m in tl.motions() if m.motion == "Az+"]
+    assert (az.start_s, az.end_s) == (0.2, 2.2)      # ends where the dwell's first status is
+    dwell, = tl.dwells()
+    assert dwell.duration_s == 1.0 and dwell.attitude == "D"
+    assert tl.state == "IDLE"
+    assert "Az+" in "\n".join(tl.format_lines())
+
+
+def test_faults_are_recorded_as_they_rise_and_clear():
+    tl = StateTimeline()
+    tl.add_status(_status(), 0.0, 1.0)
+    tl.add_status(_status("FAULT", "HOLD", FaultWatchdog=1), 0.1, 2.0)
+    tl.add_status(_status("FAULT", "HOLD", FaultWatchdog=1), 0.2, 3.0)
+    tl.add_status(_status("IDLE", "HOLD"), 0.3, 4.0)
+    assert [(e.fault, e.active, e.time_s) for e in tl.faults] == [("FaultWatchdog", True, 2.0),
+                                                                  ("FaultWatchdog", False, 4.0)]
+    assert tl.faults_seen() == ["FaultWatchdog"]
+
+
+def test_observer_places_status_at_the_latest_imu_sample_and_ignores_corrupt_frames():
+    obs = DeviceObserver(load_database())
+    for msg in imu_stream(40, "classic", rate_hz=200, first=1000, sync_every=20):
+        obs.on_message(msg)
+    assert obs.clock.sample_counter == 1039
+    obs.on_message(encoded_frame("DeviceStatus", {"State": "RUNNING", "Phase": "DWELL", "Motion": "NONE"}, 0, 5.0))
+    bad = encoded_frame("DeviceStatus", {"State": "FAULT", "Phase": "HOLD", "Motion": "NONE"}, 1, 5.1)
+    bad.data[0] ^= 0xFF
+    obs.on_message(bad)
+    assert [s.state for s in obs.timeline.segments] == ["RUNNING"]
+    assert obs.timeline.segments[0].start_s == 1039 / 200

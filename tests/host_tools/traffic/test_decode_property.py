@@ -1,0 +1,69 @@
+"""Property: whatever frames a stream loses, corrupts or repeats, the decoder keeps exactly
+the samples whose frames all arrived intact, numbers them right, and the gap table
+covers exactly the others."""
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from host_tools.canbus.logs import LogRecorder
+from host_tools.contract.dbc import load_database
+from host_tools.traffic.decode import decoder as decode_module
+from host_tools.traffic.decode.decoder import decode_log
+from tests.helpers.synth_frames import imu_stream
+
+DB = load_database()
+RATE = 200
+IMU_IDS = {0x10, 0x11, 0x12, 0x13, 0x18}
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    fmt=st.sampled_from(["classic", "fd"]),
+    first=st.integers(0, 20_000),
+    n=st.integers(30, 700),
+    faults=st.lists(st.tuples(st.integers(0, 10_000), st.sampled_from(["drop", "corrupt", "repeat", "stale"])),
+                    max_size=40),
+    burst=st.one_of(st.none(), st.tuples(st.integers(0, 700), st.integers(1, 300))),
+    chunk=st.sampled_from([97, 1000, 200_000]),
+)
+def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch, fmt, first, n, faults, burst,
+                                                  chunk):
+    monkeypatch.setattr(decode_module, "CHUNK_FRAMES", chunk)
+    frames = list(imu_stream(n, fmt, first=first))
+    fault_at = {i % len(frames): kind for i, kind in faults}
+    damaged: set[int] = set()  # samples with a frame lost or corrupted
+    log = tmp_path_factory.mktemp("prop") / "run.log"
+    with LogRecorder(log) as rec:
+        for i, msg in enumerate(frames):
+            sample = int(round(msg.timestamp * RATE)) - 1
+            lost_in_burst = burst is not None and first + burst[0] <= sample < first + burst[0] + burst[1]
+            kind = "drop" if lost_in_burst else fault_at.get(i)
+            is_imu = msg.arbitration_id in IMU_IDS
+            if kind == "drop":
+                damaged |= {sample} if is_imu else set()
+                continue
+            if kind == "corrupt":
+                data = bytearray(msg.data)
+                data[3] ^= 0x04
+                msg.data = data
+                damaged |= {sample} if is_imu else set()
+            rec.on_message_received(msg)
+            if kind == "repeat":
+                rec.on_message_received(msg)
+            if kind == "stale" and i >= 60:
+                rec.on_message_received(frames[i - 60])  # an old frame sent again
+    out = log.with_suffix(".npz")
+    summary = decode_log(log, out, DB)
+    d = np.load(out)
+    expected = [k for k in range(first, first + n) if k not in damaged]
+    assert d["imu_sample_counter"].tolist() == expected
+    missing = set()
+    for start, length in zip(d["gap_start_counter"].tolist(), d["gap_length"].tolist()):
+        missing |= set(range(start, start + length))
+    heard_of = {k for k in damaged if first <= k < first + n}
+    assert missing <= heard_of
+    if expected:  # every damaged sample between the first and the last kept one is in the table
+        assert {k for k in heard_of if expected[0] < k < expected[-1]} <= missing
+    assert set(d["gap_reason"].tolist()) <= {"lost", "crc", "counter"}
+    assert summary.samples == len(expected)

@@ -1,0 +1,167 @@
+"""host_tools.traffic.inspect (TrafficStats) and the inspect command on logs and live."""
+
+import re
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from host_tools.canbus.logs import LogRecorder
+from host_tools.cli import main
+from host_tools.contract.dbc import load_database
+from host_tools.traffic.inspect import TrafficStats
+from tests.helpers.synth_frames import encoded_frame, imu_stream
+
+
+def _status_frames(n, period_s=0.1, t0=0.0):
+    return [encoded_frame("DeviceStatus", {"State": "IDLE", "Phase": "HOLD", "Motion": "NONE"}, k % 16,
+                          timestamp=t0 + k * period_s) for k in range(n)]
+
+
+def _corrupt(msg):
+    msg.data[5] ^= 0x10
+    return msg
+
+
+def test_counts_lost_corrupt_wrong_length_and_unknown_ids():
+    frames = _status_frames(40)
+    del frames[30]                        # one lost
+    del frames[10:13]                     # three lost in a row: one gap
+    _corrupt(frames[20])
+    short = can.Message(arbitration_id=0x100, data=bytes(5), is_extended_id=False, timestamp=frames[25].timestamp)
+    frames[25] = short                    # wrong length: corrupt, takes its slot
+    frames.insert(5, can.Message(arbitration_id=0x7FF, data=b"\x01", is_extended_id=False, timestamp=0.51))
+    frames.insert(6, can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=True, timestamp=0.52))
+    stats = TrafficStats(load_database(), chunk_frames=7)
+    for msg in frames:
+        stats(msg)
+    report = stats.report()
+    status = report.by_name("DeviceStatus")
+    assert (status.frames, status.corrupt, status.lost, status.gaps, status.counter_errors) == (36, 2, 4, 2, 2)
+    assert report.unknown == {0x7FF: 1, 0x100: 1}
+    assert "0x7FF (1 frames)" in report.format_unknown()
+    assert status.rate_hz == pytest.approx(35 / 3.9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.data())
+def test_lost_and_corrupt_counts_are_exact_and_do_not_depend_on_the_chunk_size(data):
+    n = 300
+    fate = data.draw(st.lists(st.sampled_from("kkkkkkkkdc"), min_size=n, max_size=n))
+    fate[0] = "k"
+    frames = [m for m in imu_stream(n, "classic", sync_every=1000) if m.arbitration_id == 0x10]
+    kept = []
+    for msg, f in zip(frames, fate):
+        if f == "c":
+            kept.append(_corrupt(msg))
+        elif f == "k":
+            kept.append(msg)
+    chunk = data.draw(st.integers(1, 64))
+    figures = []
+    for size in (chunk, 10_000):
+        stats = TrafficStats(load_database(), chunk_frames=size)
+        for msg in kept:
+            stats(msg)
+        x = stats.report().by_name("ImuClassicX")
+        figures.append((x.frames, x.corrupt, x.lost, x.gaps, x.counter_errors, x.jitter_std_s, x.jitter_p99_s))
+    assert figures[0][:5] == figures[1][:5]
+    assert figures[0][5:] == pytest.approx(figures[1][5:], rel=1e-9, abs=1e-12)
+    frames_, corrupt, lost, gaps, _, _, _ = figures[0]
+    seen = "".join(fate)[: "".join(fate).rindex("k") + 1]   # drops after the last intact frame cannot be seen
+    assert corrupt == fate.count("c")
+    assert lost == seen.count("d")
+    runs = len([r for r in seen.split("k") if "d" in r])
+    assert gaps <= runs
+
+
+def test_jitter_std_and_p99_match_numpy_on_the_periods():
+    rng = np.random.default_rng(1)
+    t = np.cumsum(0.005 + rng.normal(0, 2e-4, 2000))
+    frames = [encoded_frame("GimbalStatus", {}, k % 16, timestamp=float(ts)) for k, ts in enumerate(t)]
+    stats = TrafficStats(load_database(), chunk_frames=333)
+    for msg in frames:
+        stats(msg)
+    g = stats.report().by_name("GimbalStatus")
+    periods = np.diff(t)
+    assert g.jitter_std_s == pytest.approx(np.std(periods), rel=1e-6)
+    p99 = np.percentile(np.abs(periods - periods.mean()), 99)
+    assert abs(g.jitter_p99_s - p99) < 0.0025 * periods.max()   # the histogram bins are 0.23 % wide
+
+
+def test_report_says_when_the_device_clock_runs_faster_than_wall_time():
+    db = load_database()
+    fast, real = TrafficStats(db), TrafficStats(db)
+    for msg in imu_stream(400, "fd", rate_hz=200, sync_every=20):
+        real(msg)
+    for msg in imu_stream(400, "fd", rate_hz=200, sync_every=20):
+        msg.timestamp /= 8.0                       # eight times faster than real time
+        fast(msg)
+    assert real.report().speed_note() is None
+    note = fast.report().speed_note()
+    assert note is not None and "8.00x" in note and "wall-clock" in note
+
+
+def test_inspect_command_on_a_log_prints_every_message_and_the_timeline(tmp_path, capsys):
+    path = tmp_path / "bench.log"
+    with LogRecorder(path) as rec:
+        for msg in imu_stream(100, "classic", sync_every=20, t0=1.0):
+            rec.on_message_received(msg)
+        for msg in _status_frames(5, t0=1.0):
+            rec.on_message_received(msg)
+    assert main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    for name in ("ImuClassicX", "ImuClassicGimbal", "ImuSync", "DeviceStatus"):
+        assert name in out
+    assert "IDLE" in out and "unknown IDs: none" in out
+
+
+def test_inspect_command_on_a_cut_log_reports_what_it_read_and_exits_1(tmp_path, capsys):
+    path = tmp_path / "cut.log"
+    with LogRecorder(path) as rec:
+        for msg in _status_frames(20):
+            rec.on_message_received(msg)
+    text = path.read_bytes()
+    path.write_bytes(text[: len(text) - 7])      # the last line cut short, as by a killed recorder
+    assert main(["inspect", str(path)]) == 1
+    captured = capsys.readouterr()
+    assert "DeviceStatus" in captured.out
+    assert "stopped at frame 19" in captured.err and len(captured.err.strip().splitlines()) == 1
+
+
+def test_inspect_refuses_both_a_log_and_a_bus(tmp_path, capsys):
+    assert main(["inspect", str(tmp_path / "x.asc"), "--interface", "virtual", "--channel", "x"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_inspect_live_on_the_virtual_bus_with_the_emulator(request, capsys):
+    from firmware_sim.node import FirmwareNode
+    from tests.helpers.channels import unique_channel
+    from tests.helpers.emulator import emulator_config
+
+    channel = unique_channel("h3")
+    bus = can.Bus(interface="virtual", channel=channel)
+    node = FirmwareNode(bus, emulator_config(4.0), speed=4.0, boot_time_s=0.1)
+    request.addfinalizer(bus.shutdown)
+    with node:
+        assert main(["inspect", "--interface", "virtual", "--channel", channel, "--duration", "1.0"]) == 0
+    out = capsys.readouterr().out
+    assert "live on virtual" in out
+    assert "ImuClassicX" in out and "DeviceStatus" in out and "IDLE" in out
+    ratio = float(re.search(r"wall time \(([\d.]+)x\)", out).group(1))   # the 4x speed is stated
+    assert 2.5 < ratio < 4.5
+
+
+def test_bus_load_counts_worst_case_frames_over_the_span():
+    """800 classic 8-byte IMU frames/s + 10 ImuSync/s; a worst-case stuffed 8-byte frame with
+    an 11-bit ID is 135 bits (Davis et al. 2007): 809 x 135 bit/s of 500 kbit/s."""
+    stats = TrafficStats(load_database(), bitrate=500_000)
+    for msg in imu_stream(2001, "classic", rate_hz=200, sync_every=20):
+        stats(msg)
+    report = stats.report()
+    frames = report.frames
+    assert report.measured_load() == pytest.approx(frames * 135 / 500_000 / report.span_s)
+    assert report.measured_load() == pytest.approx(809 * 135 / 500_000, rel=0.01)
+    text = "\n".join(report.format_load())
+    assert "DBC budget" in text and "per second of device time" not in text

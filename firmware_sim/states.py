@@ -12,6 +12,14 @@ States (DBC value table State) and what moves them:
     HOMING   --last homing motion ends-->          IDLE
     RUNNING, STOPPING, HOMING --watchdog-->        FAULT (FaultWatchdog; a motion in
                                                    progress is finished, then HOLD)
+
+The watchdog trips when the host has been silent (no valid HostHeartbeat, and no START
+or HOME accepted) for ``heartbeat_timeout_s`` on BOTH clocks: simulation time and wall
+time (:meth:`GimbalController.advance`'s ``wall_s``). For real firmware the two are one
+clock. An emulator faster than real time (``--speed 10``, ``max``) is bounded by the wall
+clock, so a host that heartbeats at its DBC cycle (100 ms of wall time) is never faulted
+whatever the speed, and a host that stops is faulted once ``heartbeat_timeout_s`` of wall
+time has passed; one slower than real time is bounded by simulation time.
     FAULT    --CLEAR_FAULT (holding)-->            IDLE
     any      --RESET (not rotating)-->             BOOT
 
@@ -98,6 +106,7 @@ class GimbalController:
         self.trajectory = GimbalTrajectory(0.0, 0.0, t0_s)
         self.winding = Winding()          # at rest, or at the start of the motion in progress
         self.now_s = float(t0_s)
+        self._wall_now_s: float | None = None    # wall-clock time of now_s (None: simulation time only)
         self._boot()
 
     # --- lifecycle ---------------------------------------------------------------------
@@ -116,7 +125,7 @@ class GimbalController:
         self.upload: UploadSession | None = None
         self.fault_watchdog = False
         self._homing_plan: list[Motion] = []
-        self._last_alive_s = self.now_s
+        self._mark_alive()
         self._timer_s: float | None = self.now_s + self.boot_time_s
 
     @property
@@ -136,19 +145,45 @@ class GimbalController:
 
     # --- time ----------------------------------------------------------------------------
     def _watchdog_deadline_s(self) -> float | None:
+        """Simulation time at which the watchdog trips, if the wall clock agrees (see advance)."""
         if self.state in (State.RUNNING, State.STOPPING, State.HOMING):
             return self._last_alive_s + self.heartbeat_timeout_s
         return None
 
-    def advance(self, t_s: float) -> None:
+    def _wall_silence_over(self) -> bool:
+        """True when the host has been silent for the timeout on the wall clock too (or no wall clock)."""
+        if self._wall_now_s is None or self._last_alive_wall_s is None:
+            return True
+        return self._wall_now_s - self._last_alive_wall_s >= self.heartbeat_timeout_s
+
+    def _mark_alive(self) -> None:
+        """The host showed it is alive now (a heartbeat, or an accepted START/HOME)."""
+        self._last_alive_s = self.now_s
+        self._last_alive_wall_s = self._wall_now_s
+
+    def set_wall_time(self, wall_s: float | None) -> None:
+        """The wall-clock time (s, any fixed epoch) of ``now_s``: the owner sets it before it
+        applies host frames, so a heartbeat is stamped on both clocks."""
+        self._wall_now_s = wall_s
+
+    def advance(self, t_s: float, wall_s: float | None = None) -> None:
         """Run the timers (boot, motion end, dwell end, watchdog) up to ``t_s`` and make
-        the trajectory cover it. Events at the same time: the watchdog first."""
+        the trajectory cover it. Events at the same time: the watchdog first.
+
+        ``wall_s`` is the wall-clock time at which simulation time ``t_s`` happens (None:
+        the simulation clock is the only clock, as on real firmware). The watchdog trips
+        at its simulation deadline, or, if the wall clock had not reached its own by then,
+        at the first ``advance`` whose ``wall_s`` has (within that call's step).
+        """
         if t_s < self.now_s:
             raise ValueError(f"advance: time goes backwards ({t_s} < {self.now_s})")
+        if wall_s is not None:
+            self._wall_now_s = wall_s
         while True:
             watchdog = self._watchdog_deadline_s()
             timer = self._timer_s
-            if watchdog is not None and watchdog <= t_s and (timer is None or watchdog <= timer):
+            if (watchdog is not None and watchdog <= t_s and (timer is None or watchdog <= timer)
+                    and self._wall_silence_over()):
                 self.now_s = max(self.now_s, watchdog)
                 self._trip_watchdog()
             elif timer is not None and timer <= t_s:
@@ -218,8 +253,8 @@ class GimbalController:
             self._timer_s = None
 
     def heartbeat(self) -> None:
-        """A valid HostHeartbeat arrived (at ``now_s``)."""
-        self._last_alive_s = self.now_s
+        """A valid HostHeartbeat arrived (at ``now_s``, and at the wall time set last)."""
+        self._mark_alive()
 
     # --- host frames ---------------------------------------------------------------------
     def command(self, code: int, sequence_id: int = 0, argument: int = 0) -> Ack:
@@ -295,7 +330,7 @@ class GimbalController:
         self.sequence_id = sequence_id
         self.step_index = 0
         self.cycle_count = 0
-        self._last_alive_s = self.now_s
+        self._mark_alive()
         self._start_motion(sequence.motions[0])
         return ACCEPTED
 
@@ -303,7 +338,7 @@ class GimbalController:
         plan = homing_motions(self.winding, self.limits)
         if plan:
             self.state = State.HOMING
-            self._last_alive_s = self.now_s
+            self._mark_alive()
             self._homing_plan = plan[1:]
             self._start_motion(plan[0])
         return ACCEPTED

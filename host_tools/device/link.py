@@ -17,8 +17,9 @@ Everything here follows the DBC (``dbc/rins_gimbal.dbc``) and nothing else:
   step with this host's counters, whatever the previous session left;
 - a send the bus refuses (``can.CanError``) is retried a bounded number of times;
   then a ``CommandError`` (a recorder attached as a tap keeps recording);
-- HostHeartbeat is sent at 10 Hz (its cycle time in the DBC) by a thread of its own,
-  on the host's clock or the device's, whichever runs faster, while a run is in progress;
+- HostHeartbeat is sent at 10 Hz of wall time (its cycle time in the DBC) by a thread of
+  its own while a run is in progress, whatever the device's speed: its watchdog times
+  the host's silence on the wall clock too (docs/firmware.md, "Watchdog");
 - the device's Identity gives DbcVersionMajor.Minor, compared with the VERSION of
   the host's own DBC before anything moves.
 
@@ -30,7 +31,6 @@ one lock, so the taps see one ordered stream and are never called from two threa
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -89,6 +89,10 @@ class Identity:
                 f"IMU {self.imu_format.lower()}, {self.builtin_sequences} built-in sequences")
 
 
+class NoAnswer(CommandError):
+    """The device did not answer in time (no Identity, CommandAck or state within the timeout)."""
+
+
 class CommandRejected(CommandError):
     """The device answered a command with Result REJECTED."""
 
@@ -130,9 +134,6 @@ class DeviceLink(can.Listener):
         self._notifier: can.Notifier | None = None
         self._heartbeat: threading.Thread | None = None
         self._heartbeat_stop = threading.Event()
-        self._heartbeat_device_due_s: float | None = None  # device time of the next heartbeat
-        self._heartbeat_period_s = 0.1
-        self._last_heartbeat_wall_s = -math.inf
         self.heartbeat_error: Exception | None = None
 
     # ---- receiving -------------------------------------------------------------
@@ -171,13 +172,7 @@ class DeviceLink(can.Listener):
             self.observer.on_message(msg)
             if handler is not None and is_intact(message, msg):
                 handler(message.decode(msg.data), msg.timestamp)
-            due_s, now_s = self._heartbeat_device_due_s, self.clock.time_s
-            heartbeat_due = due_s is not None and now_s is not None and now_s >= due_s
             self._cond.notify_all()
-        if heartbeat_due:
-            # sent from this (receiving) thread: against a device faster than real time the
-            # heartbeat keeps pace with the device clock whatever the thread scheduling
-            self._send_heartbeat()
 
     def on_error(self, exc: Exception) -> None:
         """The bus failed while receiving: remember it, so that waits fail with it."""
@@ -228,7 +223,7 @@ class DeviceLink(can.Listener):
                     raise CommandError(f"the bus failed while waiting for {what}: {self.rx_error}")
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    raise CommandError(f"no {what} within {timeout_s:.1f} s")
+                    raise NoAnswer(f"no {what} within {timeout_s:.1f} s")
                 self._cond.wait(min(remaining, 0.1))
 
     # ---- sending ---------------------------------------------------------------
@@ -265,11 +260,15 @@ class DeviceLink(can.Listener):
             self._tap(msg)   # under the send lock: two sending threads tap in counter order
         return frame_id, counter
 
-    def command(self, name: str, signals: dict, what: str) -> Ack:
-        """Send a command frame and wait for its CommandAck; raise unless ACCEPTED."""
+    def sync_counters(self, name: str) -> None:
+        """Once per session and message, send its ``COUNTER_SYNC_FRAMES`` frame (no wait)."""
         if name not in self._counters_synced:
             self.send(name, COUNTER_SYNC_FRAMES[name])
             self._counters_synced.add(name)
+
+    def command(self, name: str, signals: dict, what: str) -> Ack:
+        """Send a command frame and wait for its CommandAck; raise unless ACCEPTED."""
+        self.sync_counters(name)
         with self._cond:
             self._acks.clear()
         frame_id, counter = self.send(name, signals)
@@ -349,48 +348,34 @@ class DeviceLink(can.Listener):
 
     # ---- heartbeat -------------------------------------------------------------
     def start_heartbeat(self, period_s: float | None = None) -> None:
-        """Send HostHeartbeat every ``period_s`` (default: its DBC cycle time) from a thread."""
+        """Send HostHeartbeat every ``period_s`` of wall time (default: its DBC cycle time) from a thread.
+
+        Wall time whatever the device's speed: the device's watchdog times the host's
+        silence on the wall clock as well as on its own (docs/firmware.md, "Watchdog"),
+        so the DBC's 10 Hz keeps an emulator at any speed fed.
+        """
         if self._heartbeat is not None:
             return
         period = period_s or self.db.get_message_by_name("HostHeartbeat").cycle_time / 1000.0
-        self._heartbeat_period_s = period
         self._heartbeat_stop.clear()
         self._heartbeat = threading.Thread(target=self._heartbeat_loop, args=(period,),
                                            name="rins-host-heartbeat", daemon=True)
         self._heartbeat.start()
 
     def _heartbeat_loop(self, period_s: float) -> None:
-        """One heartbeat per period of host time or of device time, whichever ends first.
-
-        The device's watchdog counts its own (simulation) clock, so against an emulator
-        running faster than real time a wall-clock 10 Hz would starve it: the receiving
-        thread then sends a heartbeat whenever the device time passes
-        ``_heartbeat_device_due_s`` (on_message_received). This thread keeps the wall
-        schedule (absolute deadlines, no drift) and skips a beat the device clock sent.
-        """
+        """One heartbeat per period, on absolute deadlines (no drift; no burst after a stall)."""
         next_wall_s = time.monotonic()
         while not self._heartbeat_stop.is_set():
-            if time.monotonic() - self._last_heartbeat_wall_s >= 0.5 * period_s:
-                self._send_heartbeat()
+            try:
+                self.send("HostHeartbeat", {})
+            except CommandError as exc:  # the bus refused it SEND_ATTEMPTS times: keep trying each period
+                self.heartbeat_error = exc
             now_wall_s = time.monotonic()
-            next_wall_s = max(next_wall_s + period_s, now_wall_s - period_s)   # no burst after a stall
+            next_wall_s = max(next_wall_s + period_s, now_wall_s)
             self._heartbeat_stop.wait(max(0.0, next_wall_s - now_wall_s))
-
-    def _send_heartbeat(self) -> None:
-        """Send one HostHeartbeat and set when the next is due on the device clock."""
-        with self._cond:
-            now_s = self.clock.time_s
-            self._heartbeat_device_due_s = None if now_s is None else now_s + self._heartbeat_period_s
-        self._last_heartbeat_wall_s = time.monotonic()
-        try:
-            self.send("HostHeartbeat", {})
-        except CommandError as exc:  # the bus refused it SEND_ATTEMPTS times: keep trying each period
-            self.heartbeat_error = exc
 
     def stop_heartbeat(self) -> None:
         if self._heartbeat is not None:
             self._heartbeat_stop.set()
             self._heartbeat.join(timeout=2.0)
             self._heartbeat = None
-            with self._cond:
-                self._heartbeat_device_due_s = None

@@ -126,7 +126,8 @@ def test_bad_crc_bad_counter_and_invalid_frames_are_counted_never_acked(rig):
 
 
 def test_heartbeat_loss_trips_the_watchdog_over_the_bus(rig):
-    node, host = rig(fast_config(timeout_s=0.3))
+    # paced at 2x: 0.3 s of silence on both clocks ends within the first motion (2 s of device time)
+    node, host = rig(fast_config(timeout_s=0.3), speed=2.0)
     host.status(idle_status)
     assert host.command(Command.START_SEQUENCE, 3)["Result"] == 0
     s = host.status(lambda s: s["State"] == 5, timeout_s=10)

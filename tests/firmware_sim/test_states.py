@@ -240,6 +240,55 @@ def test_watchdog_while_dwelling_holds_at_once():
     assert angles_deg(c, t0 + 10) == pytest.approx((180.0, 0.0), abs=1e-9)
 
 
+def _paced(c, t_s, speed, step_s=0.05):
+    """Advance in node-sized steps with the wall time of an emulator paced at ``speed``."""
+    while c.now_s < t_s - 1e-12:
+        t = min(t_s, c.now_s + step_s)
+        c.advance(t, wall_s=t / speed)
+
+
+def _start_paced(c, speed):
+    c.set_wall_time(c.now_s / speed)
+    assert cmd(c, Command.START_SEQUENCE, 1).accepted       # OPT8 repeats until stopped
+
+
+def test_watchdog_at_10x_never_faults_a_host_keeping_its_wall_clock_promise():
+    """10 Hz of wall time with a 0.5 s hiccup: 5 s of simulation silence, 0.5 s of wall silence."""
+    speed = 10.0
+    c = idle(timeout_s=1.0)
+    _start_paced(c, speed)
+    t = c.now_s
+    for k in range(60):
+        t += 0.1 * speed * (5 if k == 30 else 1)             # the hiccup before beat 30
+        _paced(c, t, speed)
+        c.heartbeat()
+    assert (c.state, c.fault_watchdog) == (State.RUNNING, False)
+
+
+def test_watchdog_at_10x_faults_a_silent_host_after_the_timeout_of_wall_time():
+    speed = 10.0
+    c = idle(timeout_s=1.0)
+    _start_paced(c, speed)
+    last_s = c.now_s + 3.0
+    _paced(c, last_s, speed)
+    c.heartbeat()
+    _paced(c, last_s + 0.99 * speed, speed)                  # 0.99 s of wall silence
+    assert not c.fault_watchdog
+    _paced(c, last_s + 1.0 * speed + 0.05, speed)            # 1 s of wall silence, plus one step
+    assert (c.state, c.fault_watchdog) == (State.FAULT, True)
+
+
+def test_watchdog_slower_than_real_time_counts_simulation_time():
+    speed = 0.25
+    c = idle(timeout_s=1.0)
+    _start_paced(c, speed)
+    t0 = c.now_s
+    _paced(c, t0 + 0.99, speed, step_s=0.01)                 # 3.96 s of wall time, 0.99 s of device time
+    assert not c.fault_watchdog
+    _paced(c, t0 + 1.01, speed, step_s=0.01)
+    assert c.fault_watchdog
+
+
 def test_watchdog_not_armed_while_idle():
     c = idle(timeout_s=0.1)
     at(c, 100.0)

@@ -6,10 +6,9 @@ own python-can ``virtual`` bus object on a fresh channel and returns (channel, n
 the host under test opens another bus object on the same channel. Every node and bus
 is stopped by the fixture's finalizer.
 
-The device's watchdog runs on its simulation clock. The host paces its heartbeat by
-the device clock as it receives it, so a host thread stalled for a moment (a loaded
-machine) starves an emulator k times faster than real time k times sooner: the
-watchdog timeout is raised to one wall second's worth unless given.
+The device's watchdog times the host's silence on the wall clock as well as on its
+simulation clock (docs/firmware.md, "Watchdog"), so the config's own timeout (1 s) holds
+at any speed: it is only changed when a test gives ``heartbeat_timeout_s``.
 """
 
 import dataclasses
@@ -26,16 +25,15 @@ def start_emulator(speed: float | None = 10.0, *, fd: bool = False, heartbeat_ti
     """A started ``FirmwareNode`` on its own virtual bus on a fresh channel: (channel, node, bus)."""
     channel = unique_channel("h3")
     bus = can.Bus(interface="virtual", channel=channel)
-    node = FirmwareNode(bus, emulator_config(speed, heartbeat_timeout_s=heartbeat_timeout_s, **gimbal),
+    node = FirmwareNode(bus, emulator_config(heartbeat_timeout_s=heartbeat_timeout_s, **gimbal),
                         fd=fd, speed=speed, boot_time_s=0.1)
     node.start()
     return channel, node, bus
 
 
-def emulator_config(speed: float | None, *, heartbeat_timeout_s=None, **gimbal) -> FirmwareConfig:
+def emulator_config(*, heartbeat_timeout_s=None, **gimbal) -> FirmwareConfig:
     cfg = FirmwareConfig()
-    # one wall second of host stall (a loaded CI machine) before the watchdog trips
-    timeout = heartbeat_timeout_s or max(1.0, (speed or 100.0) * 1.0)
+    timeout = heartbeat_timeout_s or cfg.watchdog.heartbeat_timeout_s
     return dataclasses.replace(
         cfg, watchdog=dataclasses.replace(cfg.watchdog, heartbeat_timeout_s=timeout),
         gimbal=dataclasses.replace(cfg.gimbal, **gimbal),

@@ -142,7 +142,7 @@ def test_inspect_live_on_the_virtual_bus_with_the_emulator(request, capsys):
 
     channel = unique_channel("h3")
     bus = can.Bus(interface="virtual", channel=channel)
-    node = FirmwareNode(bus, emulator_config(4.0), speed=4.0, boot_time_s=0.1)
+    node = FirmwareNode(bus, emulator_config(), speed=4.0, boot_time_s=0.1)
     request.addfinalizer(bus.shutdown)
     with node:
         assert main(["inspect", "--interface", "virtual", "--channel", channel, "--duration", "1.0"]) == 0

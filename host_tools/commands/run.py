@@ -10,6 +10,7 @@ from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, 
 from host_tools.canbus.logs import LogRecorder, log_suffix
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.device.link import IDENTITY_TIMEOUT_S, CommandRejected, DeviceLink
+from host_tools.durations import duration_arg
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.sequences.motions import format_sequence, resolve_sequence
 from host_tools.traffic.inspect import TrafficStats
@@ -28,10 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(closed and chained; uploaded before the start)")
     parser.add_argument("--rate", type=float, metavar="DEG_S", help="gimbal rate to set (SET_RATE), deg/s")
     parser.add_argument("--dwell", type=float, metavar="S", help="dwell after every motion to set (SET_DWELL), s")
-    parser.add_argument("--duration", type=float, metavar="D",
-                        help="run for D s of DEVICE time, counted by the device's IMU sample counter "
-                             "(ImuSync), so it also holds for an emulator running faster than real time; "
-                             "default: until Ctrl-C")
+    parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
+                        help="run for D of DEVICE time (90s, 10m, 1.5h, 3d; a bare number is seconds), "
+                             "counted by the device's IMU sample counter (ImuSync), so it also holds for an "
+                             "emulator running faster than real time; default: until Ctrl-C")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="log of every frame (.asc .blf .log .csv, .mf4 with the extra)")
     parser.add_argument("--timeout", type=float, default=IDENTITY_TIMEOUT_S, metavar="S",
@@ -54,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _check_values(args) -> None:
     for name, value, low_ok in (("--rate", args.rate, False), ("--dwell", args.dwell, True),
-                                ("--duration", args.duration, False), ("--timeout", args.timeout, False)):
+                                ("--timeout", args.timeout, False)):
         if value is not None and not (value >= 0 if low_ok else value > 0):
             raise UsageError(f"{name} {value:g}: must be {'>= 0' if low_ok else '> 0'}")
 
@@ -103,7 +104,8 @@ class _Session:
         self.notes: list[str] = []
         self.interrupted = False
         self.started = False        # START_SEQUENCE was accepted: the summary has something to say
-        self.faults: list[str] = []
+        self.faults: list[str] = []          # faults raised after this session's own start/clear
+        self.fault_mark = 0                  # timeline.faults before it: what the device had already
         self.start_device_s: float | None = None
         self.end_device_s: float | None = None
         self.start_wall = self.end_wall = time.monotonic()   # wall clock at start_device_s, end_device_s
@@ -153,6 +155,15 @@ class _Session:
             self.notes.append("the device was RUNNING at the start: sent STOP")
             ack = link.host_command("STOP")
         link.wait_state(("IDLE",), self._stop_timeout_s(), after=ack)
+        self.fault_mark = len(link.timeline.faults)   # what came before is not this run's verdict
+
+    def faults_raised(self) -> list[str]:
+        """Faults that rose after the session brought the device to IDLE, in the order they rose."""
+        names: list[str] = []
+        for event in self.link.timeline.faults[self.fault_mark:]:
+            if event.active and event.fault not in names:
+                names.append(event.fault)
+        return names
 
     def _start(self) -> None:
         try:
@@ -181,7 +192,7 @@ class _Session:
             if link.rx_error is not None:
                 raise CommandError(f"the bus failed while receiving: {link.rx_error}")
             if link.timeline.state == "FAULT":
-                self.faults = link.timeline.faults_seen() or ["FAULT"]
+                self.faults = self.faults_raised() or ["FAULT"]
                 return
             if link.clock.sample_counter != last_counter:
                 last_counter, last_progress = link.clock.sample_counter, time.monotonic()
@@ -204,7 +215,7 @@ class _Session:
             self.notes.append("interrupted again while stopping: the device may still be moving")
         except CommandError as exc:
             self.notes.append(f"could not stop the gimbal, it may still be moving: {exc}")
-        self.faults = self.faults or self.link.timeline.faults_seen()
+        self.faults = self.faults or self.faults_raised()
 
     def print_summary(self, stats: TrafficStats, recorder: LogRecorder) -> None:
         report = stats.report()
@@ -234,7 +245,10 @@ class _Session:
             print(f"sends retried after a bus error: {self.link.send_retries}")
         if self.link.heartbeat_error:
             print(f"note: heartbeats were lost: {self.link.heartbeat_error}")
-        print(f"faults seen: {', '.join(timeline.faults_seen()) or 'none'}")
+        print(f"faults seen: {', '.join(self.faults_raised()) or 'none'}")
+        before = {e.fault for e in timeline.faults[:self.fault_mark] if e.active}
+        if before:
+            print(f"faults before this run (cleared at its start, not counted): {', '.join(sorted(before))}")
         final = timeline.state or "unknown"
         print(f"device state at the end: {final}")
 

@@ -15,22 +15,31 @@ import sys
 import threading
 
 import can
+import can.cli
 
 from . import FIRMWARE_VERSION
 from .config import ConfigError, load_config
 from .node import FirmwareNode
 from .protocol import DEFAULT_DBC_PATH, load_database
 
+ENV_OPT_IN = "RINS_BUS_ENV"     # =1: read python-can's CAN_* environment variables, as with --bus-env
+
 EPILOG = """\
 examples:
   rins-fw --interface socketcan --channel vcan0 --fd
+  rins-fw -i pcan -c PCAN_USBBUS1 -b 500000 --bus-kwargs auto_reset=True
   rins-fw --interface remote --channel ws://127.0.0.1:54701/ --speed max --seed 3
-  rins-fw --bus-config bench.ini --config config/navgrade.toml --speed 10
+  rins-fw --bus-config bench.ini:gimbal --config config/navgrade.toml --speed 10
   rins-fw --interface virtual --channel rins --config config/errorfree.toml
 
 --speed: 1 = real time (default), k = k times real time, max = as fast as the bus
-accepts. --bus-config is a python-can config file (can.util.load_config); the
---interface/--channel/--bitrate given on the command line override it.
+accepts. The watchdog ([watchdog] heartbeat_timeout_s) counts the host's silence on
+the simulation clock AND the wall clock: a host that heartbeats at 10 Hz of wall time
+is never faulted at any speed; one that stops is faulted after the timeout of wall
+time (of simulation time when slower than real time).
+Bus options: python-can's own (can.cli, as can.logger and can.player take them);
+what wins: the command line, then --bus-config FILE[:SECTION], then the CAN_*
+environment variables when opted in (--bus-env or RINS_BUS_ENV=1); nothing else.
 """
 
 
@@ -71,18 +80,20 @@ def _integer(minimum: int, what: str):
 
 
 _seed = _integer(0, "a non-negative integer")
-_bitrate = _integer(1, "a positive integer (bit/s)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(prog="rins-fw", epilog=EPILOG,
                        description="Run the emulated RINS gimbal controller on a python-can bus until SIGINT/SIGTERM.",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--interface", help="python-can interface (default: virtual, or the --bus-config's)")
-    p.add_argument("--channel", help="channel, e.g. vcan0, can0, ws://127.0.0.1:54701/")
-    p.add_argument("--bitrate", type=_bitrate, help="nominal bit rate, bit/s")
-    p.add_argument("--bus-config", metavar="FILE", help="python-can config file (can.util.load_config)")
-    p.add_argument("--fd", action="store_true", help="IMU as one CAN FD frame per sample (default: config's [imu] format)")
+    can.cli.add_bus_arguments(p, filter_arg=True)     # python-can's own bus options (as can.logger's)
+    bus = next(g for g in p._action_groups if g.title == "bus arguments")
+    bus.add_argument("--bus-config", metavar="FILE[:SECTION]",
+                     help="python-can config file: [default], then [SECTION] over it, for what the "
+                          "options leave out")
+    bus.add_argument("--bus-env", action="store_true",
+                     help=f"read CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, CAN_CONFIG for what the options "
+                          f"and --bus-config leave out (also {ENV_OPT_IN}=1)")
     p.add_argument("--config", metavar="FILE", help="emulator TOML config (docs/config.md)")
     p.add_argument("--speed", type=_speed, default=1.0, metavar="FACTOR|max", help="simulation speed (default 1)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the random sensor errors (default 0)")
@@ -92,22 +103,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def bus_kwargs(args: argparse.Namespace, fd: bool) -> dict:
-    """python-can keyword arguments: the command line over the --bus-config file."""
-    given = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
-                               ("bitrate", args.bitrate)) if v is not None}
+    """python-can keyword arguments: the command line, then --bus-config FILE[:SECTION], then
+    (opted in by --bus-env or RINS_BUS_ENV=1) python-can's CAN_* environment variables;
+    nothing else (``can.Bus(..., ignore_config=True)``). No interface anywhere: virtual."""
+    given = {k: getattr(args, k) for k in ("interface", "channel", "bitrate", "data_bitrate", "timing",
+                                           "can_filters") if k in args}
+    given.update(getattr(args, "bus_kwargs", {}) or {})
     if fd:
         given["fd"] = True
-    if args.bus_config is None:
-        given.setdefault("interface", "virtual")
-        return given
-    if not os.path.isfile(args.bus_config):
-        raise UsageError(f"--bus-config {args.bus_config}: no such file")
-    try:
-        config = dict(can.util.load_config(path=args.bus_config, config=given))
-    except (can.CanError, ValueError) as exc:
-        raise UsageError(f"--bus-config {args.bus_config}: {exc}") from None
-    if not config.get("interface"):
-        raise UsageError(f"--bus-config {args.bus_config}: no interface (give one there or with --interface)")
+    sources = [given]
+    if args.bus_config is not None:
+        path, section = args.bus_config, None
+        if not os.path.isfile(path) and ":" in path:
+            path, section = path.rsplit(":", 1)
+        if not os.path.isfile(path):
+            raise UsageError(f"--bus-config {args.bus_config}: no such file")
+        try:
+            sources.append({**can.util.load_file_config(path),
+                            **(can.util.load_file_config(path, section) if section else {})})
+        except ValueError as exc:
+            raise UsageError(f"--bus-config {args.bus_config}: {str(exc).splitlines()[0]}") from None
+        if not any("interface" in source for source in sources):
+            raise UsageError(f"--bus-config {args.bus_config}: no interface (give one there or with --interface)")
+    if args.bus_env or os.environ.get(ENV_OPT_IN, "") not in ("", "0"):
+        try:
+            sources.append(can.util.load_environment_config())
+        except ValueError as exc:
+            raise UsageError(f"CAN_CONFIG: not a JSON object ({exc})") from None
+    config: dict = {}
+    for source in sources:
+        for key, value in source.items():
+            config.setdefault(key, can.util.cast_from_string(value) if isinstance(value, str) else value)
+    config.setdefault("interface", "virtual")
+    if config["interface"] not in can.VALID_INTERFACES:
+        raise UsageError(f"unknown interface {config['interface']!r}")
     return config
 
 
@@ -128,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace, stop: threading.Event) -> int:
     try:
         config = load_config(args.config)
-        fd = args.fd or config.imu.format == "fd"
+        fd = getattr(args, "fd", False) or config.imu.format == "fd"
         try:
             load_database(args.dbc)
         except Exception as exc:  # cantools raises many kinds for a bad file

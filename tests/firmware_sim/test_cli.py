@@ -30,8 +30,10 @@ DB = load_database()
     (["--speed", "0"], "--speed: must be a number > 0 or 'max'"),
     (["--speed", "fast"], "--speed: must be a number > 0 or 'max'"),
     (["--seed", "-1"], "--seed: must be a non-negative integer"),
-    (["--bitrate", "x"], "--bitrate: must be a positive integer"),
+    (["--bitrate", "x"], "--bitrate: invalid int value"),
     (["--bogus"], "unrecognized arguments: --bogus"),
+    (["--interface", "no_such_interface", "--channel", "0"], "invalid choice: 'no_such_interface'"),
+    (["--bus-kwargs", "no-equals-sign"], "Unable to parse bus keyword argument"),
 ])
 def test_bad_arguments_one_line_exit_2(argv, fragment, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -49,7 +51,6 @@ def test_bad_files_one_line_exit_2(tmp_path, capsys):
         (["--config", str(bad_toml)], "unknown key [gimbal] rat_dps"),
         (["--bus-config", str(tmp_path / "missing.ini")], "no such file"),
         (["--dbc", str(bad_toml)], "--dbc"),
-        (["--interface", "no_such_interface", "--channel", "0"], "Unknown interface"),
     ]
     for argv, fragment in cases:
         assert main(argv) == 2, argv

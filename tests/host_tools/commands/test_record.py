@@ -1,5 +1,7 @@
 """rins-host record on the virtual bus with the emulator in-process."""
 
+import pytest
+
 from host_tools.canbus.logs import read_log
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
@@ -24,9 +26,9 @@ def test_record_writes_every_device_frame_to_a_readable_log(emulator, tmp_path, 
 def test_record_refuses_an_unsupported_format_and_a_bad_interface(tmp_path, capsys):
     assert main(["record", "--interface", "virtual", "--channel", "x", "-o", str(tmp_path / "a.trc")]) == 2
     assert "unsupported log format '.trc'" in capsys.readouterr().err
-    assert main(["record", "--interface", "nosuchbus", "--channel", "x", "-o", str(tmp_path / "a.asc")]) == 2
-    err = capsys.readouterr().err
-    assert "unknown interface 'nosuchbus'" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as refused:      # python-can's --interface takes only its interfaces
+        main(["record", "--interface", "nosuchbus", "--channel", "x", "-o", str(tmp_path / "a.asc")])
+    assert refused.value.code == 2 and "invalid choice: 'nosuchbus'" in capsys.readouterr().err
     assert main(["record", "--interface", "remote", "--channel", "ws://127.0.0.1:9/", "-o",
                  str(tmp_path / "b.asc")]) == 1
     assert "cannot open the remote bus on channel 'ws://127.0.0.1:9/'" in capsys.readouterr().err
@@ -41,4 +43,5 @@ def test_bus_config_file_fills_the_interface_and_channel(emulator, tmp_path, cap
     assert main(["record", "--bus-config", str(config), "-o", str(log), "--duration", "0.3"]) == 0
     assert len(list(read_log(log))) > 0
     assert main(["record", "--bus-config", str(tmp_path / "missing.ini"), "-o", str(log)]) == 2
-    assert "bus config file" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("rins-host record: error: --bus-config") and "no such file" in err

@@ -11,7 +11,8 @@ import can
 
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
 from host_tools.canbus.logs import LogRecorder, log_suffix
-from host_tools.exceptions import CommandError, UsageError
+from host_tools.durations import duration_arg
+from host_tools.exceptions import CommandError
 
 NAME = "record"
 HELP = "record every frame of a bus to a log (.asc .blf .log .csv, .mf4 with the extra)"
@@ -21,8 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="the log to write; its suffix picks the format")
-    parser.add_argument("--duration", type=float, metavar="S",
-                        help="stop after S s of wall time (default: until Ctrl-C or SIGTERM)")
+    parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
+                        help="stop after D of WALL time (90s, 10m, 1.5h, 3d; a bare number is seconds; "
+                             "default: until Ctrl-C or SIGTERM)")
     parser.epilog = (
         "The log is written as frames arrive and flushed at least every second, so a\n"
         "killed recorder leaves a readable log up to the last flush (.mf4 excepted).\n\n"
@@ -58,8 +60,6 @@ def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> 
 
 
 def run(args) -> int:
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError(f"--duration {args.duration:g}: must be > 0")
     log_suffix(args.output)
     bus = open_bus(args)
     try:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.exceptions import UsageError
-from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, total_load
+from host_tools.traffic.busload import BUDGET_FRACTION, DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, bus_budget, total_load
 
 NAME = "busload"
 HELP = "bus-load budget of the DBC's cyclic messages at a bit rate (worst-case bit stuffing); exit 1 over half the bus"
@@ -17,10 +17,10 @@ IMU_RATE_RANGE_HZ = (100, 1000)  # the ImuSync.ImuRate signal's range
 def add_arguments(parser) -> None:
     parser.add_argument("dbc", nargs="?", default=str(DEFAULT_DBC_PATH), metavar="DBC",
                         help="the DBC (default: the project's dbc/rins_gimbal.dbc)")
-    parser.add_argument("--bitrate", type=float, default=1_000_000, metavar="B",
-                        help="nominal bit rate, bit/s (default 1000000)")
-    parser.add_argument("--data-bitrate", type=float, default=2_000_000, metavar="B",
-                        help="CAN FD data-phase bit rate, bit/s (default 2000000; used with --fd)")
+    parser.add_argument("--bitrate", type=float, default=DEFAULT_BITRATE, metavar="B",
+                        help=f"nominal bit rate, bit/s (default {DEFAULT_BITRATE}, as inspect and monitor)")
+    parser.add_argument("--data-bitrate", type=float, default=DEFAULT_DATA_BITRATE, metavar="B",
+                        help=f"CAN FD data-phase bit rate, bit/s (default {DEFAULT_DATA_BITRATE}; used with --fd)")
     parser.add_argument("--imu-rate", type=float, default=None, metavar="HZ",
                         help="IMU output rate, 100 to 1000 Hz (default: the IMU messages' cycle time, 200 Hz)")
     parser.add_argument("--fd", action="store_true",

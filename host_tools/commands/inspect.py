@@ -9,11 +9,23 @@ from pathlib import Path
 
 import can
 
-from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, bus_requested, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.buses import (
+    BUS_EXAMPLES,
+    add_bus_arguments,
+    bus_bitrates,
+    bus_from_environment,
+    bus_name,
+    bus_requested,
+    close_bus,
+    open_bus,
+    stop_on_signals,
+)
 from host_tools.canbus.logs import LogReadError, read_log
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
+from host_tools.durations import duration_arg
 from host_tools.exceptions import CommandError, UsageError
-from host_tools.traffic.inspect import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, InspectReport, TrafficStats
+from host_tools.traffic.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
+from host_tools.traffic.inspect import TrafficStats, format_report
 
 NAME = "inspect"
 HELP = "per-message rates, jitter, counter and CRC errors, gaps, unknown IDs, bus load, state timeline"
@@ -25,8 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", nargs="?", type=Path, metavar="LOG",
                         help="a log file (.asc .blf .log .csv .mf4); omit it and give --interface to inspect live")
     add_bus_arguments(parser)
-    parser.add_argument("--duration", type=float, metavar="S",
-                        help=f"live: listen for S s of wall time (default {LIVE_DURATION_S:g}; Ctrl-C ends it early)")
+    parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
+                        help=f"live: listen for D of WALL time (90s, 10m, 1.5h; a bare number is seconds; "
+                             f"default {LIVE_DURATION_S:g} s; Ctrl-C ends it early, with the report)")
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the DBC (default: %(default)s)")
     parser.epilog = (
         "Log timestamps are the recorder's wall clock: rates and periods are wall-clock\n"
@@ -43,26 +56,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def print_report(report: InspectReport, source: str) -> None:
-    """The report as text, on stdout."""
-    print(f"{source}: {report.frames} frames over {report.span_s:.3f} s")
-    note = report.speed_note()
-    if note:
-        print(note)
-    for line in report.format_table():
-        print(line)
-    print(report.format_unknown())
-    for line in report.format_load():
-        print(line)
-    if report.error_frames or report.remote_frames:
-        print(f"error frames: {report.error_frames}, remote frames: {report.remote_frames}")
-    print("state timeline:")
-    for line in report.observer.timeline.format_lines():
-        print(f"  {line}")
-    faults = report.observer.timeline.faults_seen()
-    print(f"faults seen: {', '.join(faults) or 'none'}")
-
-
 def _inspect_log(path: Path, stats: TrafficStats) -> str | None:
     """Feed the log to ``stats``; return where reading stopped, None when it was read to its end."""
     try:
@@ -73,38 +66,46 @@ def _inspect_log(path: Path, stats: TrafficStats) -> str | None:
     return None
 
 
-def _inspect_live(args, stats: TrafficStats) -> None:
-    bus = open_bus(args)
+def _inspect_live(args, stats: TrafficStats) -> bool:
+    """Listen for --duration; True when Ctrl-C or SIGTERM ended it (at any moment, opening the bus too)."""
+    bus = notifier = None
     stop = threading.Event()
-    notifier = can.Notifier(bus, [stats], timeout=0.05)
     try:
         with stop_on_signals():
-            end = time.monotonic() + (args.duration or LIVE_DURATION_S)
-            while (left := end - time.monotonic()) > 0:
-                stop.wait(min(left, 0.5))
-    except KeyboardInterrupt:
-        pass
+            try:
+                bus = open_bus(args)
+                notifier = can.Notifier(bus, [stats], timeout=0.05)
+                end = time.monotonic() + (args.duration or LIVE_DURATION_S)
+                while (left := end - time.monotonic()) > 0:
+                    stop.wait(min(left, 0.5))
+            except KeyboardInterrupt:
+                return True
     finally:
-        notifier.stop(timeout=2.0)
-        close_bus(bus)
+        if notifier is not None:
+            notifier.stop(timeout=2.0)
+        if bus is not None:
+            close_bus(bus)
+    return False
 
 
 def run(args) -> int:
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError(f"--duration {args.duration:g}: must be > 0")
-    live = bus_requested(args)
+    live = bus_requested(args) or (args.log is None and bus_from_environment(args))
     if live == (args.log is not None):
         raise UsageError("give either a LOG file or a bus (--interface IFACE --channel CH), not both"
                          if live else "give a LOG file, or a bus to inspect live (--interface IFACE --channel CH)")
     db = load_user_database(args.dbc)
-    stats = TrafficStats(db, bitrate=args.bitrate or DEFAULT_BITRATE,
-                         data_bitrate=args.data_bitrate or DEFAULT_DATA_BITRATE)
+    bitrate, data_bitrate = bus_bitrates(args)
+    stats = TrafficStats(db, bitrate=bitrate or DEFAULT_BITRATE, data_bitrate=data_bitrate or DEFAULT_DATA_BITRATE)
     if live:
-        _inspect_live(args, stats)
-        print_report(stats.report(), f"live on {args.interface or args.bus_config} {args.channel or ''}".strip())
-        return 0
+        interrupted = _inspect_live(args, stats)
+        _print(format_report(stats.report(), f"live on {bus_name(args)}"))
+        return 130 if interrupted else 0
     stopped = _inspect_log(args.log, stats)
-    print_report(stats.report(), str(args.log))
+    _print(format_report(stats.report(), str(args.log)))
     if stopped:
         raise CommandError(f"{args.log}: the log is damaged, figures above cover the frames before it: {stopped}")
     return 0
+
+
+def _print(lines: list[str]) -> None:
+    print("\n".join(lines))

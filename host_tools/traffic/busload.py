@@ -32,6 +32,8 @@ from dataclasses import dataclass
 from host_tools.traffic.decode.decoder import IMU_FORMATS
 
 BUDGET_FRACTION = 0.5
+DEFAULT_BITRATE = 1_000_000        # bit/s, nominal (arbitration) rate assumed when none is given
+DEFAULT_DATA_BITRATE = 2_000_000   # bit/s, CAN FD data phase
 FD_DLC_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
 

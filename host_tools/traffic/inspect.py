@@ -37,14 +37,19 @@ import numpy as np
 
 from host_tools.contract.e2e import batch_crc_ok
 from host_tools.device.observer import DeviceObserver
-from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
+from host_tools.traffic.busload import (
+    BUDGET_FRACTION,
+    DEFAULT_BITRATE,
+    DEFAULT_DATA_BITRATE,
+    bus_budget,
+    frame_time_s,
+    total_load,
+)
 
 CHUNK_FRAMES = 8192
 _PERIOD_EDGES_S = np.logspace(-6, 2, 8 * 1000 + 1)   # 1 us .. 100 s, 1000 bins per decade
 _PERIOD_CENTRES_S = np.sqrt(_PERIOD_EDGES_S[:-1] * _PERIOD_EDGES_S[1:])
 SPEED_NOTE_TOLERANCE = 0.05   # |device time / wall time - 1| beyond which the report warns
-DEFAULT_BITRATE = 500_000       # bit/s, nominal (arbitration) rate assumed for the bus load
-DEFAULT_DATA_BITRATE = 2_000_000  # bit/s, CAN FD data phase
 
 
 @dataclass
@@ -59,6 +64,7 @@ class MessageStats:
     frames: int = 0
     bus_time_s: float = 0.0      # worst-case bus time of its frames
     corrupt: int = 0
+    wrong_length: int = 0        # of the corrupt frames, those of the wrong length (the rest failed the CRC)
     counter_errors: int = 0
     lost: int = 0
     gaps: int = 0
@@ -319,6 +325,7 @@ class TrafficStats:
             for i in np.flatnonzero(intact):
                 counters[i] = message.decode(frames[i].data, decode_choices=False, scaling=False)["Counter"]
         stats.corrupt += int(n - intact.sum())
+        stats.wrong_length += int(n - right_length.sum())
         stats.add_counters(counters, intact)
         return {index: bool(ok) for index, ok in zip(indices, intact)}
 
@@ -339,3 +346,20 @@ class TrafficStats:
             bus_time_s=self._unknown_bus_time_s + sum(m.bus_time_s for m in self._stats.values()),
             bitrate=self.bitrate, data_bitrate=self.data_bitrate, db=self.db,
         )
+
+
+def format_report(report: InspectReport, source: str) -> list[str]:
+    """The report as text lines: what ``rins-host inspect`` prints (and ``monitor`` at its end)."""
+    lines = [f"{source}: {report.frames} frames over {report.span_s:.3f} s"]
+    note = report.speed_note()
+    if note:
+        lines.append(note)
+    lines.extend(report.format_table())
+    lines.append(report.format_unknown())
+    lines.extend(report.format_load())
+    if report.error_frames or report.remote_frames:
+        lines.append(f"error frames: {report.error_frames}, remote frames: {report.remote_frames}")
+    lines.append("state timeline:")
+    lines.extend(f"  {line}" for line in report.observer.timeline.format_lines())
+    lines.append(f"faults seen: {', '.join(report.observer.timeline.faults_seen()) or 'none'}")
+    return lines

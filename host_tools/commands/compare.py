@@ -11,7 +11,7 @@ from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
 from host_tools.emulation.cases import Case, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config
+from host_tools.emulation.seam import load_emulator_config, require_one_period
 from host_tools.exceptions import UsageError
 from host_tools.sequences.motions import resolve_sequence
 
@@ -64,12 +64,11 @@ def run(args) -> int:
         raise UsageError(f"--plot {args.plot}: must be a .png file")
     db = load_database()
     sequences = args.sequence or ["OPT16"]
-    for text in sequences:
-        resolve_sequence(text, db)          # malformed or infeasible: refused before anything runs
+    config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
+    for text in sequences:                  # malformed, infeasible or too short: refused before anything runs
+        require_one_period(config, text.strip(), *resolve_sequence(text, db), duration_s)
     cases = [Case("SINS (fixed at A)", None, "sins")] + [
         Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
-    if args.imu_rate is not None:
-        load_emulator_config(args.errors, rate_hz=args.imu_rate)      # a bad rate: one line, before anything runs
     results = run_cases(cases, args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
                         imu_rate_hz=args.imu_rate)
     marks = [h for h in MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]

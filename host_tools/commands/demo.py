@@ -21,7 +21,7 @@ from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
 from host_tools.emulation.cases import Case, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config
+from host_tools.emulation.seam import load_emulator_config, require_one_period
 from host_tools.exceptions import UsageError
 from host_tools.sequences.conditions import validate_text
 from host_tools.sequences.motions import resolve_sequence
@@ -67,7 +67,8 @@ def run(args) -> int:
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
     config = load_emulator_config(args.errors, rate_hz=args.imu_rate)
-    resolve_sequence(args.sequence, load_database())      # refused before anything runs
+    sequence_id, motions = resolve_sequence(args.sequence, load_database())   # refused before anything runs
+    require_one_period(config, args.sequence, sequence_id, motions, duration_s)
     started = time.monotonic()
     print(f"demo: {args.sequence} against a fixed IMU, {format_duration(duration_s)} simulated, "
           f"{'CAN FD' if args.fd else 'classic CAN'} at {config.imu.rate_hz} Hz, errors {args.errors}",

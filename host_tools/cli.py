@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
+import signal
 import sys
+from importlib import metadata
 
 from host_tools import commands
 from host_tools.exceptions import CommandError, UsageError
@@ -29,11 +32,19 @@ def _command_modules():
             yield importlib.import_module(f"{commands.__name__}.{info.name}")
 
 
+def _version() -> str:
+    try:
+        return metadata.version("rins-gimbal-can")
+    except metadata.PackageNotFoundError:     # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rins-host",
         description="Bench host tools for a dual-axis RINS gimbal controller on CAN.",
     )
+    parser.add_argument("--version", action="version", version=f"rins-host {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules():
         p = sub.add_parser(
@@ -61,6 +72,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rins-host {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _closed_pipe()
+
+
+def _closed_pipe() -> int:
+    """The reader of stdout went away (``rins-host inspect LOG | head``): end quietly, 128 + SIGPIPE.
+
+    stdout is pointed at /dev/null so that the interpreter's final flush does not fail again.
+    """
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":

@@ -9,7 +9,22 @@ Formats (python-can 4.6.1, measured round trip of classic and FD frames):
   back as a 48-byte frame, so decoding is unaffected);
 - ``.mf4`` (ASAM MDF 4), when asammdf is importable (``pip install -e '.[mf4]'``).
 
-``.trc`` drops FD frames and ``.db`` the FD flags, so they are not offered.
+Read only (``read_log``: ``decode``, ``inspect``, ``nav`` and ``monitor --replay`` take
+every format python-can reads, ``READ_SUFFIXES``; ``record`` and ``run`` do not write
+these, since python-can's writers lose data there, see ``FORMAT_LOSSES``):
+
+- ``.trc`` (PEAK): python-can's TRCWriter drops CAN FD frames (``can.logconvert`` to
+  .trc leaves no ImuFd) and remote frames; the reader keeps what the file has;
+- ``.db`` (SQLite): the FD and bit-rate-switch flags are lost (lengths are kept);
+- ``.asc.gz .csv.gz .log.gz .trc.gz``: the text formats gzip-compressed (a cut last
+  line cannot be told from the end there).
+
+Rotation (``record --rotate SIZE|TIME``): python-can's rotating loggers
+(``can.io.logger.SizedRotatingLogger``; ``TimedRotatingLogger`` below is the same class
+rolled over by time), which rename the file written so far to
+``STEM_<date>T<time>_#NNN.SUFFIX`` and go on in ``STEM.SUFFIX``. ``read_log`` of
+``STEM.SUFFIX`` reads the whole set as one stream: the rotated files by their number
+``#NNN``, then the base file (``log_set``).
 
 Crash safety of :class:`LogRecorder` (the log is written as frames arrive and
 flushed to the operating system at least every ``flush_interval_s``):
@@ -31,6 +46,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import struct
 import threading
 from collections.abc import Iterator
@@ -38,13 +54,29 @@ from pathlib import Path
 
 import can
 from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
+from can.io.logger import BaseRotatingLogger, SizedRotatingLogger
 
+from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
 
-TEXT_SUFFIXES = (".asc", ".log", ".csv")
+TEXT_SUFFIXES = (".asc", ".log", ".csv", ".trc")
 CRASH_SAFE_SUFFIXES = (".asc", ".blf", ".log", ".csv")
 HAS_MF4 = importlib.util.find_spec("asammdf") is not None
-SUPPORTED_SUFFIXES = CRASH_SAFE_SUFFIXES + ((".mf4",) if HAS_MF4 else ())
+SUPPORTED_SUFFIXES = CRASH_SAFE_SUFFIXES + ((".mf4",) if HAS_MF4 else ())   # written by record and run
+COMPRESSED_SUFFIXES = tuple(f"{s}.gz" for s in (".asc", ".csv", ".log", ".trc"))
+READ_SUFFIXES = SUPPORTED_SUFFIXES + (".db", ".trc") + COMPRESSED_SUFFIXES
+ROTATING_SUFFIXES = (".asc", ".blf", ".csv", ".log")   # python-can's SizedRotatingLogger's formats, .txt aside
+#: What a format loses of this product's frames (python-can 4.6.1, measured round trips).
+FORMAT_LOSSES = {
+    ".asc": "nothing (timestamps relative to the start of the measurement)",
+    ".blf": "nothing (timestamps relative to the start of the measurement)",
+    ".log": "nothing",
+    ".csv": "the FD and bit-rate-switch flags (lengths kept, so decoding is unaffected)",
+    ".mf4": "nothing, but it is written only when the recording stops (not crash-safe)",
+    ".db": "the FD and bit-rate-switch flags (lengths kept)",
+    ".trc": "python-can's writer drops CAN FD and remote frames; reading keeps what the file has",
+}
+_ROTATED = re.compile(r"_\d{4}-\d{2}-\d{2}T\d{6}_#(\d+)$")
 
 
 class LogReadError(Exception):
@@ -61,6 +93,68 @@ class LogReadError(Exception):
         self.reason = reason
         at = "" if time_s is None else f" (t={time_s:.6f} s)"
         super().__init__(f"stopped at frame {frame_index}{at}: {reason}")
+
+
+def read_suffix(path: str | Path) -> str:
+    """The log format of ``path`` for reading (``.log.gz`` for a compressed one); UsageError if none."""
+    name = Path(path).name.lower()
+    for suffix in sorted(READ_SUFFIXES, key=len, reverse=True):
+        if name.endswith(suffix):
+            return suffix
+    hint = " (.mf4 needs: pip install -e '.[mf4]')" if name.endswith(".mf4") else ""
+    raise UsageError(f"{path}: unsupported log format {Path(path).suffix or '(no suffix)'!r}; "
+                     f"python-can reads {', '.join(READ_SUFFIXES)}{hint}")
+
+
+def log_set(path: str | Path) -> list[Path]:
+    """The files of the log ``path`` in order: its rotated parts (``STEM_<date>T<time>_#NNN.SUFFIX``,
+    by NNN) and then ``path`` itself; just ``[path]`` when it was never rotated."""
+    path = Path(path)
+    suffix = "".join(path.suffixes[-1:])
+    parts = []
+    for candidate in path.parent.glob(f"{path.name[: len(path.name) - len(suffix)]}_*{suffix}"):
+        match = _ROTATED.search(candidate.name[: len(candidate.name) - len(suffix)])
+        if match and candidate.name[: match.start()] == path.name[: len(path.name) - len(suffix)]:
+            parts.append((int(match.group(1)), candidate))
+    return [p for _, p in sorted(parts)] + [path]
+
+
+def parse_rotation(text: str) -> tuple[str, float]:
+    """``--rotate``: ("size", bytes) from ``10MB``, ``500kB``, ``2MiB``, ``1GB``; ("time", s) from a
+    duration (``30s``, ``10m``, ``1h``); UsageError otherwise (a bare number is ambiguous)."""
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([kKMG]i?B|B)\s*", str(text))
+    if match:
+        scale = {"B": 1, "kB": 1e3, "KB": 1e3, "MB": 1e6, "GB": 1e9, "KiB": 1024, "kiB": 1024,
+                 "MiB": 1024**2, "GiB": 1024**3}[match.group(2)]
+        size = float(match.group(1)) * scale
+        if size < 1:
+            raise UsageError(f"--rotate {text!r}: must be at least 1 byte")
+        return "size", size
+    if re.fullmatch(r"\s*[0-9]*\.?[0-9]+\s*", str(text)):
+        raise UsageError(f"--rotate {text!r}: give a unit, a size (10MB, 500kB) or a time (30s, 10m, 1h)")
+    try:
+        return "time", parse_duration_s(text, "--rotate")
+    except UsageError:
+        raise UsageError(f"--rotate {text!r}: a size (10MB, 500kB, 2MiB) or a time (30s, 10m, 1h)") from None
+
+
+class TimedRotatingLogger(SizedRotatingLogger):
+    """python-can's rotating logger, rolled over every ``interval_s`` of the frames' timestamps
+    (the size limit off); names and formats as ``SizedRotatingLogger``'s."""
+
+    def __init__(self, base_filename, interval_s: float, **kwargs):
+        super().__init__(base_filename, max_bytes=0, **kwargs)
+        self.interval_s = interval_s
+        self._opened_s: float | None = None
+
+    def should_rollover(self, msg: can.Message) -> bool:
+        if self._opened_s is None:
+            self._opened_s = msg.timestamp
+        return msg.timestamp - self._opened_s >= self.interval_s
+
+    def do_rollover(self) -> None:
+        super().do_rollover()
+        self._opened_s = None
 
 
 def log_suffix(path: str | Path) -> str:
@@ -83,12 +177,19 @@ class LogRecorder(can.Listener):
     ``on_error`` keeps the notifier alive and remembers the error in ``errors``.
     """
 
-    def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0, rotate: tuple[str, float] | None = None):
         self.path = Path(path)
         self.suffix = log_suffix(self.path)
         self.crash_safe = self.suffix in CRASH_SAFE_SUFFIXES
+        if rotate is not None and self.suffix not in ROTATING_SUFFIXES:
+            raise UsageError(f"{self.path}: python-can rotates {', '.join(ROTATING_SUFFIXES)} logs, not {self.suffix}")
         try:
-            self._writer = can.Logger(self.path)
+            if rotate is None:
+                self._writer = can.Logger(self.path)
+            elif rotate[0] == "size":
+                self._writer = SizedRotatingLogger(self.path, max_bytes=int(rotate[1]))
+            else:
+                self._writer = TimedRotatingLogger(self.path, interval_s=rotate[1])
         except OSError as exc:
             raise UsageError(f"{self.path}: cannot write the log: {exc.strerror or exc}") from None
         except (ImportError, NotImplementedError) as exc:  # python-can's mf4 writer without a working asammdf
@@ -130,11 +231,17 @@ class LogRecorder(can.Listener):
             except OSError:  # closed by a concurrent stop(), which has flushed everything itself
                 pass
 
+    @property
+    def rotations(self) -> int:
+        """How many times the log was rotated (0 without --rotate)."""
+        return getattr(self._writer, "rollover_count", 0)
+
     def _flush_writer(self) -> int | None:
         """Write the writer's buffers to the OS; the file descriptor to fsync, if any."""
-        if isinstance(self._writer, BLFWriter):
-            self._writer._flush()  # writes the pending frames as one complete container
-        file = getattr(self._writer, "file", None)
+        writer = self._writer.writer if isinstance(self._writer, BaseRotatingLogger) else self._writer
+        if isinstance(writer, BLFWriter):
+            writer._flush()  # writes the pending frames as one complete container
+        file = getattr(writer, "file", None)
         if not self.crash_safe or file is None or file.closed:
             return None
         file.flush()
@@ -186,16 +293,31 @@ def _blf_tail_problem(path: Path) -> str | None:
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
-    """Yield the frames of a log through python-can's LogReader, in file order.
+    """Yield the frames of a log through python-can's LogReader, in file order; a rotated
+    log (``log_set``) is read as one stream, its parts in order.
 
     On a truncated or corrupt log it yields every frame it can read, then raises
-    :class:`LogReadError` (frame index, time of the last good frame, reason). A missing
-    file or an unsupported suffix raises UsageError.
+    :class:`LogReadError` (frame index in the whole stream, time of the last good frame,
+    reason). A missing file or an unsupported suffix raises UsageError.
     """
     path = Path(path)
-    suffix = log_suffix(path)
+    read_suffix(path)
     if not path.is_file():
         raise UsageError(f"{path}: no such log file")
+    count = 0
+    for part in log_set(path):
+        try:
+            for msg in _read_one(part):
+                yield msg
+                count += 1
+        except LogReadError as exc:
+            where = f"{part.name}: " if part != path else ""
+            raise LogReadError(count, exc.time_s, where + exc.reason) from None
+
+
+def _read_one(path: Path) -> Iterator[can.Message]:
+    """One file of a log (see read_log)."""
+    suffix = read_suffix(path)
     tail_problem = None
     if suffix in TEXT_SUFFIXES and path.stat().st_size:
         with path.open("rb") as f:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from host_tools.canbus.logs import SUPPORTED_SUFFIXES
+from host_tools.canbus.logs import READ_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.traffic.decode.decoder import decode_log
 
@@ -13,7 +13,9 @@ HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arra
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("log", metavar="LOG", help=f"the log ({', '.join(SUPPORTED_SUFFIXES)})")
+    parser.add_argument("log", metavar="LOG",
+                        help=f"the log (python-can reads {', '.join(READ_SUFFIXES)}); a set rotated by "
+                             "record --rotate is read as one stream when given its base name")
     parser.add_argument("-o", "--output", required=True, metavar="OUT",
                         help="OUT.npz (one file), or OUT.csv (OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv, "
                              "OUT.summary.csv)")

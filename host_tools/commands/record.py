@@ -10,9 +10,9 @@ from pathlib import Path
 import can
 
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
-from host_tools.canbus.logs import LogRecorder, log_suffix
+from host_tools.canbus.logs import LogRecorder, log_set, log_suffix, parse_rotation
 from host_tools.durations import duration_arg
-from host_tools.exceptions import CommandError
+from host_tools.exceptions import CommandError, UsageError
 
 NAME = "record"
 HELP = "record every frame of a bus to a log (.asc .blf .log .csv, .mf4 with the extra)"
@@ -25,14 +25,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
                         help="stop after D of WALL time (90s, 10m, 1.5h, 3d; a bare number is seconds; "
                              "default: until Ctrl-C or SIGTERM)")
+    parser.add_argument("--rotate", type=_rotation, metavar="SIZE|TIME",
+                        help="start a new file after SIZE (10MB, 500kB, 2MiB) or TIME of the frames' "
+                             "timestamps (30s, 10m, 1h): python-can's rotating loggers; the file written so "
+                             "far becomes LOG-STEM_<date>T<time>_#NNN.SUFFIX (.asc .blf .csv .log)")
     parser.epilog = (
         "The log is written as frames arrive and flushed at least every second, so a\n"
-        "killed recorder leaves a readable log up to the last flush (.mf4 excepted).\n\n"
+        "killed recorder leaves a readable log up to the last flush (.mf4 excepted).\n"
+        "A rotated set is read as one stream by decode, inspect, nav and monitor --replay\n"
+        "when they are given the base name LOG.\n\n"
         "examples:\n"
         "  rins-host record --interface socketcan --channel vcan0 -o bench.blf\n"
-        "  rins-host record --interface remote --channel ws://127.0.0.1:54701/ -o bench.log --duration 30\n\n"
+        "  rins-host record --interface remote --channel ws://127.0.0.1:54701/ -o bench.log --duration 30\n"
+        "  rins-host record -i socketcan -c can0 -o day.blf --rotate 100MB    (then: rins-host decode day.blf)\n\n"
         "buses:\n" + BUS_EXAMPLES
     )
+
+
+def _rotation(text: str):
+    try:
+        return parse_rotation(text)
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> str:
@@ -63,13 +77,16 @@ def run(args) -> int:
     log_suffix(args.output)
     bus = open_bus(args)
     try:
-        recorder = LogRecorder(args.output)
+        recorder = LogRecorder(args.output, rotate=args.rotate)
         started = time.monotonic()
         ended = record(bus, recorder, args.duration)
     finally:
         close_bus(bus)
     print(f"recorded {recorder.frames_written} frames in {time.monotonic() - started:.1f} s to {args.output}"
           + ("" if ended == "done" else f" ({ended})"))
+    if recorder.rotations:
+        print(f"rotated {recorder.rotations} times: {len(log_set(args.output))} files, read as one stream "
+              f"when given {args.output}")
     if ended == "bus failed":
         first = recorder.errors[0]
         raise CommandError(f"the bus failed while recording ({type(first).__name__}: {first}); "

@@ -274,8 +274,11 @@ class FirmwareNode:
             ack = c.upload_begin(s["SequenceLength"], s["StartAttitude"])
         elif frame.name == "SeqUploadStep":
             ack = c.upload_step(s["StepIndex"], s["MotionCode"])
-        else:
+        elif frame.name == "SeqUploadCommit":
             ack = c.upload_commit(s["SequenceLength"], s["Checksum"])
+        else:                  # a frame no handler here takes: invalid, never taken for another one
+            self._count("rx_invalid_frames")
+            return
         self._send(self._ack_frame(frame, code, ack))
         self._count("acks_sent")
         if ack.accepted and code == Command.REQUEST_IDENTITY:

@@ -17,7 +17,10 @@ States (DBC value table State) and what moves them:
 
 A running sequence repeats until stopped: step i is motion i then a dwell of
 ``dwell_s``; CycleCount counts completed periods. Every command is answered with an
-:class:`Ack`; a rejected one changes nothing. The machine plans the gimbal's motion
+:class:`Ack`; a rejected one changes nothing. Where a command is accepted is the table
+:data:`COMMAND_TABLE` (command -> states -> reject reason), checked before the command's
+handler runs; a code that is no :class:`~firmware_sim.protocol.Command` is UNKNOWN_COMMAND,
+never another command. The machine plans the gimbal's motion
 onto a :class:`~firmware_sim.trajectory.GimbalTrajectory` as it goes: a motion is
 appended whole when it starts (a motion is never cut short), a hold grows with time.
 
@@ -57,6 +60,50 @@ class Ack:
 
 
 ACCEPTED = Ack(True)
+
+
+@dataclass(frozen=True)
+class CommandRule:
+    """Where a host frame is accepted (a row of the table in docs/firmware.md).
+
+    Attributes
+    ----------
+    states : frozenset of State
+        The states in which it is accepted.
+    holding_only : bool
+        Also rejected (WRONG_STATE) while the gimbal is rotating.
+    """
+    states: frozenset[State]
+    holding_only: bool = False
+
+    def reject_reason(self, state: State, phase: Phase) -> RejectReason | None:
+        """Why the frame is rejected in ``state``/``phase``, or None when it is accepted there.
+
+        Outside its states: FAULT_ACTIVE in FAULT, WRONG_STATE in any other state.
+        """
+        if state not in self.states:
+            return RejectReason.FAULT_ACTIVE if state == State.FAULT else RejectReason.WRONG_STATE
+        if self.holding_only and phase == Phase.ROTATING:
+            return RejectReason.WRONG_STATE
+        return None
+
+
+EVERY_STATE = frozenset(State)
+COMMAND_TABLE: dict[Command, CommandRule] = {
+    Command.START_SEQUENCE: CommandRule(frozenset({State.IDLE})),
+    Command.STOP: CommandRule(frozenset({State.IDLE, State.RUNNING, State.STOPPING, State.HOMING})),
+    Command.HOME: CommandRule(frozenset({State.IDLE})),
+    Command.CLEAR_FAULT: CommandRule(frozenset({State.FAULT}), holding_only=True),
+    Command.SET_RATE: CommandRule(frozenset({State.IDLE})),
+    Command.SET_DWELL: CommandRule(frozenset({State.IDLE})),
+    Command.REQUEST_IDENTITY: CommandRule(EVERY_STATE),
+    Command.RESET: CommandRule(EVERY_STATE, holding_only=True),
+}
+"""command -> the states where it is accepted -> the reject reason elsewhere (docs/firmware.md,
+"Commands and reject reasons"). The argument checks come after (BAD_ARGUMENT, the sequence's)."""
+
+UPLOAD_RULE = CommandRule(frozenset({State.IDLE}))
+"""SeqUploadBegin, SeqUploadStep and SeqUploadCommit: accepted in IDLE only."""
 
 
 @dataclass(frozen=True)
@@ -223,50 +270,58 @@ class GimbalController:
 
     # --- host frames ---------------------------------------------------------------------
     def command(self, code: int, sequence_id: int = 0, argument: int = 0) -> Ack:
-        """HostCommand at ``now_s``."""
+        """HostCommand at ``now_s``: checked against :data:`COMMAND_TABLE`, then run.
+
+        Parameters
+        ----------
+        code : int
+            HostCommand.CommandCode; a value that is no :class:`Command` is UNKNOWN_COMMAND.
+        sequence_id : int
+            HostCommand.SequenceId (START_SEQUENCE).
+        argument : int
+            HostCommand.Argument, raw (SET_RATE: 0.001 deg/s, SET_DWELL: 1 ms).
+
+        Returns
+        -------
+        Ack
+            Accepted, or the reject reason (a rejected command changes nothing).
+        """
         try:
             command = Command(code)
         except ValueError:
             return Ack.reject(RejectReason.UNKNOWN_COMMAND)
-        if command == Command.REQUEST_IDENTITY:
-            return ACCEPTED
-        if command == Command.RESET:
-            if self.phase == Phase.ROTATING:
-                return Ack.reject(RejectReason.WRONG_STATE)
-            self._boot()
-            return ACCEPTED
-        if self.state == State.BOOT:
-            return Ack.reject(RejectReason.WRONG_STATE)
-        if command == Command.CLEAR_FAULT:
-            if self.state != State.FAULT or self.phase == Phase.ROTATING:
-                return Ack.reject(RejectReason.WRONG_STATE)
-            self.fault_watchdog = False
-            self._go_idle()
-            return ACCEPTED
-        if self.state == State.FAULT:
-            return Ack.reject(RejectReason.FAULT_ACTIVE)
-        if command == Command.STOP:
-            return self._stop()
-        if self.state != State.IDLE:
-            return Ack.reject(RejectReason.WRONG_STATE)
-        if command == Command.START_SEQUENCE:
-            return self._start_sequence(sequence_id)
-        if command == Command.HOME:
-            return self._home()
-        if command == Command.SET_RATE:
-            rate_dps = argument * SET_RATE_LSB_DPS
-            if not 0 < rate_dps <= MAX_RATE_DPS:
-                return Ack.reject(RejectReason.BAD_ARGUMENT)
-            self.rate_dps = rate_dps
-            return ACCEPTED
-        # SET_DWELL
+        reason = COMMAND_TABLE[command].reject_reason(self.state, self.phase)
+        if reason is not None:
+            return Ack.reject(reason)
+        return self._HANDLERS[command](self, sequence_id, argument)
+
+    def _identity(self, sequence_id: int, argument: int) -> Ack:
+        return ACCEPTED                           # the node sends the Identity frame
+
+    def _reset(self, sequence_id: int, argument: int) -> Ack:
+        self._boot()
+        return ACCEPTED
+
+    def _clear_fault(self, sequence_id: int, argument: int) -> Ack:
+        self.fault_watchdog = False
+        self._go_idle()
+        return ACCEPTED
+
+    def _set_rate(self, sequence_id: int, argument: int) -> Ack:
+        rate_dps = argument * SET_RATE_LSB_DPS
+        if not 0 < rate_dps <= MAX_RATE_DPS:
+            return Ack.reject(RejectReason.BAD_ARGUMENT)
+        self.rate_dps = rate_dps
+        return ACCEPTED
+
+    def _set_dwell(self, sequence_id: int, argument: int) -> Ack:
         dwell_s = argument * SET_DWELL_LSB_S
         if dwell_s > MAX_DWELL_S:
             return Ack.reject(RejectReason.BAD_ARGUMENT)
         self.dwell_s = dwell_s
         return ACCEPTED
 
-    def _stop(self) -> Ack:
+    def _stop(self, sequence_id: int, argument: int) -> Ack:
         if self.state in (State.IDLE, State.STOPPING):
             return ACCEPTED                       # already stopped or stopping: idempotent
         if self.phase == Phase.ROTATING:
@@ -276,7 +331,7 @@ class GimbalController:
             self._go_idle()
         return ACCEPTED
 
-    def _start_sequence(self, sequence_id: int) -> Ack:
+    def _start_sequence(self, sequence_id: int, argument: int) -> Ack:
         if sequence_id == UPLOADED_ID:
             if self.uploaded is None:
                 return Ack.reject(RejectReason.NO_SEQUENCE)
@@ -299,7 +354,7 @@ class GimbalController:
         self._start_motion(sequence.motions[0])
         return ACCEPTED
 
-    def _home(self) -> Ack:
+    def _home(self, sequence_id: int, argument: int) -> Ack:
         plan = homing_motions(self.winding, self.limits)
         if plan:
             self.state = State.HOMING
@@ -309,11 +364,10 @@ class GimbalController:
         return ACCEPTED
 
     def _upload_gate(self, needs_session: bool) -> Ack | None:
-        """Why an upload frame cannot be taken now (uploads only in IDLE), or None."""
-        if self.state == State.FAULT:
-            return Ack.reject(RejectReason.FAULT_ACTIVE)
-        if self.state != State.IDLE:
-            return Ack.reject(RejectReason.WRONG_STATE)
+        """Why an upload frame cannot be taken now (:data:`UPLOAD_RULE`), or None."""
+        reason = UPLOAD_RULE.reject_reason(self.state, self.phase)
+        if reason is not None:
+            return Ack.reject(reason)
         if needs_session and self.upload is None:
             return Ack.reject(RejectReason.UPLOAD_NOT_OPEN)
         return None
@@ -342,3 +396,15 @@ class GimbalController:
         self.uploaded = result
         self.upload = None
         return ACCEPTED
+
+    _HANDLERS = {
+        Command.START_SEQUENCE: _start_sequence,
+        Command.STOP: _stop,
+        Command.HOME: _home,
+        Command.CLEAR_FAULT: _clear_fault,
+        Command.SET_RATE: _set_rate,
+        Command.SET_DWELL: _set_dwell,
+        Command.REQUEST_IDENTITY: _identity,
+        Command.RESET: _reset,
+    }
+    """What each command does once :data:`COMMAND_TABLE` lets it through (every Command has one)."""

@@ -1,20 +1,27 @@
-"""The state machine: every transition, every reject reason, the watchdog.
+"""The state machine: every transition, every reject reason, the watchdog, and the command
+table (``states.COMMAND_TABLE``) against docs/firmware.md and against the answers in every state.
 
 Driven directly on the simulation clock (no bus): rate 90 deg/s (a motion takes 2 s),
 dwell 1 s, boot 0.5 s.
 """
 
 import math
+import re
+from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
 from firmware_sim.config import GimbalConfig, WatchdogConfig
 from firmware_sim.gimbal import MOTION_BY_NAME, Attitude
-from firmware_sim.protocol import MOTION_NONE, Command, Phase, State, upload_checksum
+from firmware_sim.node import FirmwareNode
+from firmware_sim.protocol import HOST_MESSAGES, MOTION_NONE, Command, HostFrame, Phase, State, upload_checksum
 from firmware_sim.protocol import RejectReason as R
 from firmware_sim.sequences import BUILTIN_SEQUENCES
-from firmware_sim.states import GimbalController
+from firmware_sim.states import COMMAND_TABLE, UPLOAD_RULE, Ack, GimbalController
+from tests.helpers.bench_host import fast_config
+from tests.helpers.channels import unique_channel
 
 MOTION_S = 2.0
 DWELL_S = 1.0
@@ -486,3 +493,128 @@ def test_every_reject_reason_is_exercised_here():
     for reason in R:
         if reason != R.NONE:
             assert f"R.{reason.name}" in source, reason
+
+
+# --- the command table ------------------------------------------------------------------
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "firmware.md"
+
+
+def documented_table() -> dict[str, tuple[frozenset, bool]]:
+    """The "accepted in" column of docs/firmware.md's command table: name -> (states, holding only)."""
+    text = DOC.read_text(encoding="utf-8")
+    block = text[text.index("| command | accepted in | rejections |"):]
+    rows = {}
+    for line in block.splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        name, accepted, _ = (cell.strip() for cell in line.strip("|").split("|"))
+        states = frozenset(State) if "every state" in accepted else frozenset(
+            State[word] for word in re.findall(r"\b[A-Z]+\b", accepted) if word in State.__members__)
+        holding = "not while rotating" in accepted or "while holding" in accepted
+        rows[name.split(" (")[0]] = (states, holding)
+    return rows
+
+
+def test_the_command_table_is_the_documented_one():
+    doc = documented_table()
+    assert {name: (rule.states, rule.holding_only) for name, rule in
+            ((c.name, COMMAND_TABLE[c]) for c in Command)} == {c.name: doc[c.name] for c in Command}
+    assert (UPLOAD_RULE.states, UPLOAD_RULE.holding_only) == doc["SeqUploadBegin / Step / Commit"]
+    assert doc["any other code"] == (frozenset(), False)
+    assert set(COMMAND_TABLE) == set(Command)
+
+
+def fault(holding):
+    c = idle(timeout_s=0.5)
+    cmd(c, Command.START_SEQUENCE, 3)
+    return at(c, c.now_s + (5.0 if holding else 1.0))
+
+
+def homing():
+    c = idle()
+    cmd(c, Command.START_SEQUENCE, 3)                 # FLIP_Z: Az+ to D, then dwell
+    at(c, c.now_s + MOTION_S + 0.1)
+    cmd(c, Command.STOP)                               # IDLE at D
+    cmd(c, Command.HOME)
+    return c
+
+
+def stopping():
+    c = idle()
+    cmd(c, Command.START_SEQUENCE, 3)
+    cmd(c, Command.STOP)
+    return c
+
+
+def running(dwelling):
+    c = idle()
+    cmd(c, Command.START_SEQUENCE, 3)
+    return at(c, c.now_s + (MOTION_S + 0.1 if dwelling else 0.1))
+
+
+SITUATIONS = {
+    "boot": (make, State.BOOT, Phase.HOLD),
+    "idle": (idle, State.IDLE, Phase.HOLD),
+    "running, rotating": (lambda: running(False), State.RUNNING, Phase.ROTATING),
+    "running, dwell": (lambda: running(True), State.RUNNING, Phase.DWELL),
+    "stopping": (stopping, State.STOPPING, Phase.ROTATING),
+    "homing": (homing, State.HOMING, Phase.ROTATING),
+    "fault, rotating": (lambda: fault(False), State.FAULT, Phase.ROTATING),
+    "fault, holding": (lambda: fault(True), State.FAULT, Phase.HOLD),
+}
+
+
+@pytest.mark.parametrize("situation", SITUATIONS)
+@pytest.mark.parametrize("command", list(Command), ids=lambda c: c.name)
+def test_every_command_in_every_state_follows_the_table(situation, command):
+    build, state, phase = SITUATIONS[situation]
+    c = build()
+    assert (c.state, c.phase) == (state, phase)
+    before = c.status()
+    ack = cmd(c, command, 3, 1000)                   # FLIP_Z; 1 deg/s; 1 s
+    expected = COMMAND_TABLE[command].reject_reason(state, phase)
+    if expected is None:
+        assert ack.accepted, ack
+    else:
+        assert ack == Ack.reject(expected)
+        assert c.status() == before
+
+
+@pytest.mark.parametrize("situation", SITUATIONS)
+def test_uploads_follow_the_table_and_unknown_codes_are_rejected_everywhere(situation):
+    build, state, phase = SITUATIONS[situation]
+    c = build()
+    before = c.status()
+    gate = UPLOAD_RULE.reject_reason(state, phase)
+    assert c.upload_begin(2, 0) == (Ack(True) if gate is None else Ack.reject(gate))
+    for code in (0, 9, 15, 16, 128, 255):
+        assert cmd(c, code, 3, 1000) == Ack.reject(R.UNKNOWN_COMMAND)
+    if gate is not None:
+        assert c.status() == before
+
+
+def test_reset_then_boot_rejects_what_the_table_says():
+    c = idle()
+    assert cmd(c, Command.RESET).accepted and c.state == State.BOOT
+    assert cmd(c, Command.HOME) == Ack.reject(R.WRONG_STATE)
+    at(c, c.now_s + BOOT_S)
+    assert c.state == State.IDLE
+
+
+def test_the_node_rejects_a_frame_it_has_no_handler_for():
+    """Every host message has its handler; any other name is an invalid frame, no ack,
+    never taken for another message (once, any frame but three was a SeqUploadCommit)."""
+    channel = unique_channel()
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        node = FirmwareNode(bus, fast_config(), speed=None)
+        node._apply(HostFrame("SeqUploadAbort", 0x7F0, 0, {"SequenceLength": 2, "Checksum": 0}))
+        assert (node.stats.rx_invalid_frames, node.stats.acks_sent) == (1, 0)
+        for name in HOST_MESSAGES:                    # each known one is handled: heartbeat or an ack
+            signals = dict.fromkeys(("CommandCode", "SequenceId", "Argument", "SequenceLength",
+                                     "StartAttitude", "StepIndex", "MotionCode", "Checksum"), 0)
+            node._apply(HostFrame(name, 0, 0, signals))
+        assert (node.stats.rx_invalid_frames, node.stats.acks_sent) == (1, len(HOST_MESSAGES) - 1)
+    finally:
+        bus.shutdown()

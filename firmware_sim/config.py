@@ -210,6 +210,8 @@ class FirmwareConfig:
     site: SiteConfig = field(default_factory=SiteConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     errors: SensorErrors = field(default_factory=SensorErrors)
+    vehicle: Any = None
+    """``[vehicle]``: a ``vehicle.VehicleConfig``; None is the static vehicle (the default)."""
 
 
 _TOP_TABLES: dict[str, type] = {"imu": ImuConfig, "gimbal": GimbalConfig, "site": SiteConfig,
@@ -241,6 +243,9 @@ def config_from_dict(data: dict[str, Any]) -> FirmwareConfig:
                                       else f"unknown key [errors] {sub}")
                 errors[sub] = _build_table(_ERROR_TABLES[sub], f"errors.{sub}", sub_value)
             tables["errors"] = SensorErrors(**errors)
+        elif name == "vehicle":
+            from .vehicle import vehicle_config_from_dict   # vehicle.py imports this module
+            tables["vehicle"] = vehicle_config_from_dict(value)
         elif name in _TOP_TABLES:
             tables[name] = _build_table(_TOP_TABLES[name], name, value)
         elif isinstance(value, dict):

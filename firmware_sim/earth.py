@@ -54,6 +54,17 @@ def normal_gravity_mps2(latitude_rad: float, height_m: float = 0.0) -> float:
     return gamma0 * correction
 
 
+def radii_of_curvature_m(latitude_rad: float, height_m: float = 0.0) -> tuple[float, float]:
+    """Meridian and transverse radii plus the height, ``(R_N + h, R_E + h)``, m.
+
+    ``R_N = a (1 - e^2) / (1 - e^2 sin^2 L)^1.5``, ``R_E = a / sqrt(1 - e^2 sin^2 L)``
+    (Groves eqs. 2.105, 2.106).
+    """
+    w = 1.0 - ECCENTRICITY_SQ * math.sin(latitude_rad) ** 2
+    return (SEMI_MAJOR_AXIS_M * (1.0 - ECCENTRICITY_SQ) / (w * math.sqrt(w)) + height_m,
+            SEMI_MAJOR_AXIS_M / math.sqrt(w) + height_m)
+
+
 def earth_rate_n(latitude_rad: float) -> np.ndarray:
     """Earth rate in the ENU navigation frame, ``omega_ie_n = W_e (0, cos L, sin L)``, rad/s.
 

@@ -42,9 +42,12 @@ import numba
 import numpy as np
 
 from .config import FirmwareConfig
-from .earth import dcm_body_to_nav, earth_rate_n, normal_gravity_mps2, rot_x, rot_z
+from .earth import EARTH_RATE_RAD_S, dcm_body_to_nav, earth_rate_n, normal_gravity_mps2, rot_x, rot_z
 from .sensor_errors import SensorErrorModel
 from .trajectory import GimbalTrajectory
+from .vehicle import VehicleConfig, VehicleMotion, vehicle_kinematics
+from .vehicle import _radii
+from .vehicle import normal_gravity_nb as _normal_gravity
 
 DEG = math.pi / 180.0
 GL_NODES, GL_WEIGHTS = np.polynomial.legendre.leggauss(3)   # 3-point Gauss-Legendre on [-1, 1]
@@ -90,6 +93,7 @@ class ImuSimulator:
         self._omega_ie_b = self.C_b_n.T @ self.omega_ie_n
         self._f_b = self.C_b_n.T @ self.f_n
         self.lever_arm_p_m = np.array(config.imu.lever_arm_m, dtype=float)
+        self.vehicle = VehicleMotion(config.vehicle or VehicleConfig(), site)
         self.errors = SensorErrorModel(config.errors, self.dt_s,
                                        np.random.Generator(np.random.PCG64(seed)))
         self._next_sample: int | None = None
@@ -117,9 +121,18 @@ class ImuSimulator:
                 f"generate: samples [{float(edges[0])!r}, {float(edges[-1])!r}] s outside the profile "
                 f"[{trajectory.start_time_s!r}, {trajectory.end_time_s!r}] s")
         use_first = omega_first_edge is not None
-        return _increments(edges, *trajectory.segment_arrays(), self._omega_ie_b, self._f_b,
-                           self.lever_arm_p_m, omega_first_edge if use_first else self._omega_ie_b,
-                           use_first)
+        gimbal = trajectory.segment_arrays()
+        v = self.vehicle
+        if v.moving:
+            legs = v.leg_arrays(float(edges[-1]))
+            breaks = np.union1d(gimbal[0], v.breakpoints(float(edges[0]), float(edges[-1])))
+            lat_edges = v.position_rad(edges)[0]
+        else:
+            legs = tuple(np.zeros(1) for _ in range(5))
+            breaks, lat_edges = gimbal[0], edges
+        return _increments(edges, breaks, *gimbal, self._omega_ie_b, self._f_b, self.lever_arm_p_m,
+                           omega_first_edge if use_first else self._omega_ie_b, use_first,
+                           v.moving, lat_edges, v.height0_m, v.mean_attitude_rad, v.sinusoids, *legs)
 
     def true_increments(self, trajectory: GimbalTrajectory, first_sample: int,
                         n_samples: int) -> tuple[np.ndarray, np.ndarray]:
@@ -152,16 +165,23 @@ class ImuSimulator:
 
 
 @numba.njit(cache=True)
-def _increments(edges, t_start, t_ref, angle_ref, rate_ref, accel, omega_ie_b, f_b, r_p,
-                omega_first, use_first):
+def _increments(edges, breaks, t_start, t_ref, angle_ref, rate_ref, accel, omega_ie_b, f_b, r_p,
+                omega_first, use_first, moving, lat_edges, height0, mean_hpr, sinus, leg_t0,
+                leg_course0, leg_speed0, leg_rate, leg_accel):
     """The truth of ``ImuSimulator._truth`` (see the module docstring), one pass in numba.
 
-    For each sample interval, each sub-interval between segment starts gets 3-point
-    Gauss-Legendre quadrature of omega_ip_p and of f_p (gravity and centripetal terms);
-    the tangential term is added from the left-limit rates at the edges.
+    For each sample interval, each sub-interval between ``breaks`` (the gimbal segments'
+    starts and, for a moving vehicle, the legs' starts) gets 3-point Gauss-Legendre
+    quadrature of omega_ip_p and of f_p (gravity, vehicle and centripetal terms); the
+    tangential term is added from the left-limit rates at the edges. Static vehicle
+    (``moving`` False): the body rate and specific force are the constants
+    ``omega_ie_b``, ``f_b``; moving: :func:`_body_rate_and_force` at every node, with the
+    latitude interpolated linearly between ``lat_edges``.
     """
     n = len(edges) - 1
     n_seg = len(t_start)
+    n_br = len(breaks)
+    n_leg = len(leg_t0)
     dtheta = np.zeros((n, 3))
     dv = np.zeros((n, 3))
     omega_edges = np.empty((n + 1, 3))
@@ -169,14 +189,25 @@ def _increments(edges, t_start, t_ref, angle_ref, rate_ref, accel, omega_ie_b, f
     beta_end = np.empty(n)
     omega = np.empty(3)
     force = np.empty(3)
+    w_b = omega_ie_b.copy()
+    fb = f_b.copy()
+    work = np.empty((5, 3))
     j = 0          # segment of the current time (right-continuous)
     j_left = 0     # segment of the current edge's left limit
+    jl = 0         # leg of the current time
+    jl_left = 0    # leg of the current edge's left limit
+    ib = 0         # next break after the current time
     for k in range(n + 1):
         e = edges[k]
         while j_left + 1 < n_seg and t_start[j_left + 1] < e:
             j_left += 1
+        if moving:
+            while jl_left + 1 < n_leg and leg_t0[jl_left + 1] < e:
+                jl_left += 1
+            _body_rate_and_force(e, jl_left, lat_edges[k], height0, mean_hpr, sinus, leg_t0, leg_course0,
+                                 leg_speed0, leg_rate, leg_accel, work, w_b, fb)
         alpha, beta = _rates_and_force(e, j_left, t_ref, angle_ref, rate_ref, accel,
-                                       omega_ie_b, f_b, r_p, omega, force)
+                                       w_b, fb, r_p, omega, force)
         omega_edges[k] = omega
         if k > 0:
             alpha_end[k - 1] = alpha
@@ -187,12 +218,20 @@ def _increments(edges, t_start, t_ref, angle_ref, rate_ref, accel, omega_ie_b, f
         while True:
             while j + 1 < n_seg and t_start[j + 1] <= lo:
                 j += 1
-            hi = t_start[j + 1] if (j + 1 < n_seg and t_start[j + 1] < b) else b
+            while jl + 1 < n_leg and leg_t0[jl + 1] <= lo:
+                jl += 1
+            while ib < n_br and breaks[ib] <= lo:
+                ib += 1
+            hi = breaks[ib] if (ib < n_br and breaks[ib] < b) else b
             half = 0.5 * (hi - lo)
             mid = 0.5 * (hi + lo)
             for g in range(3):
-                _rates_and_force(mid + half * GL_NODES[g], j, t_ref, angle_ref, rate_ref, accel,
-                                 omega_ie_b, f_b, r_p, omega, force)
+                t = mid + half * GL_NODES[g]
+                if moving:
+                    lat = lat_edges[k] + (lat_edges[k + 1] - lat_edges[k]) * (t - e) / (b - e)
+                    _body_rate_and_force(t, jl, lat, height0, mean_hpr, sinus, leg_t0, leg_course0,
+                                         leg_speed0, leg_rate, leg_accel, work, w_b, fb)
+                _rates_and_force(t, j, t_ref, angle_ref, rate_ref, accel, w_b, fb, r_p, omega, force)
                 w = half * GL_WEIGHTS[g]
                 for i in range(3):
                     dtheta[k, i] += w * omega[i]
@@ -210,6 +249,44 @@ def _increments(edges, t_start, t_ref, angle_ref, rate_ref, accel, omega_ie_b, f
         dv[k, 1] += d2 * r_p[0] - d0 * r_p[2]
         dv[k, 2] += d0 * r_p[1] - d1 * r_p[0]
     return dtheta, dv, omega_edges, alpha_end, beta_end
+
+
+@numba.njit(cache=True, inline="always")
+def _body_rate_and_force(t, jl, lat, height0, mean_hpr, sinus, leg_t0, leg_course0, leg_speed0, leg_rate,
+                         leg_accel, work, w_b, f_b):
+    """omega_ib_b and f_b of the moving vehicle at time t (leg jl, latitude lat), into w_b, f_b.
+
+    omega_ib_b = C_n_b (omega_ie_n + omega_en_n) + omega_nb_b;
+    f_b = C_n_b (dv_n/dt + (2 omega_ie_n + omega_en_n) x v_n - g_n), g_n = (0, 0, -gamma(L, h));
+    omega_en_n = (-v_N / (R_N + h), v_E / (R_E + h), v_E tan L / (R_E + h)) (Groves eq. 5.44, ENU).
+    """
+    h = vehicle_kinematics(t, jl, height0, mean_hpr, sinus, leg_t0, leg_course0, leg_speed0, leg_rate,
+                           leg_accel, work)
+    heading, pitch, roll = work[0, 0], work[0, 1], work[0, 2]
+    ve, vn, vu = work[2, 0], work[2, 1], work[2, 2]
+    r_n, r_e = _radii(lat, h)
+    sl, cl = np.sin(lat), np.cos(lat)
+    wie_n, wie_u = EARTH_RATE_RAD_S * cl, EARTH_RATE_RAD_S * sl
+    wen_e, wen_n, wen_u = -vn / r_n, ve / r_e, ve * sl / (cl * r_e)
+    w_e, w_n, w_u = wen_e, wie_n + wen_n, wie_u + wen_u          # omega_in_n
+    c_e, c_n, c_u = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u   # 2 omega_ie + omega_en
+    g = _normal_gravity(lat, h)
+    fe = work[3, 0] + (c_n * vu - c_u * vn)
+    fn = work[3, 1] + (c_u * ve - c_e * vu)
+    fu = work[3, 2] + (c_e * vn - c_n * ve) + g
+    # C_b_n = Rz(-heading) Rx(pitch) Ry(roll); C_n_b x = Ry^T Rx^T Rz(-heading)^T x
+    ch, sh, cp, sp, cr, sr = np.cos(heading), np.sin(heading), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    bx, by, bz = _nav_to_body(ch, sh, cp, sp, cr, sr, w_e, w_n, w_u)
+    w_b[0], w_b[1], w_b[2] = bx + work[4, 0], by + work[4, 1], bz + work[4, 2]
+    f_b[0], f_b[1], f_b[2] = _nav_to_body(ch, sh, cp, sp, cr, sr, fe, fn, fu)
+
+
+@numba.njit(cache=True, inline="always")
+def _nav_to_body(ch, sh, cp, sp, cr, sr, x, y, z):
+    """C_n_b (x, y, z) = Ry(roll)^T Rx(pitch)^T Rz(-heading)^T (x, y, z), from the angles' cos and sin."""
+    x1, y1 = ch * x - sh * y, sh * x + ch * y          # Rz(-h)^T = Rz(h)
+    y2, z2 = cp * y1 + sp * z, -sp * y1 + cp * z       # Rx(p)^T
+    return cr * x1 - sr * z2, y2, sr * x1 + cr * z2    # Ry(r)^T
 
 
 @numba.njit(cache=True, inline="always")

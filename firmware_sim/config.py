@@ -22,13 +22,10 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
 
+from .config_base import MAX_RATE_DPS, ConfigError
+from .vehicle import VehicleConfig, vehicle_config_from_dict
+
 IMU_FORMATS = ("classic", "fd")
-MAX_RATE_DPS = 100.0
-"""Highest gimbal rate, deg/s: ``[gimbal] rate_dps`` and HostCommand SET_RATE."""
-
-
-class ConfigError(ValueError):
-    """A configuration file or value is invalid; the message is one line naming the key."""
 
 
 # --- value checks: each returns None when fine, else the reason ---------------------------
@@ -210,8 +207,7 @@ class FirmwareConfig:
     site: SiteConfig = field(default_factory=SiteConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     errors: SensorErrors = field(default_factory=SensorErrors)
-    vehicle: Any = None
-    """``[vehicle]``: a ``vehicle.VehicleConfig``; None is the static vehicle (the default)."""
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
 
 
 _TOP_TABLES: dict[str, type] = {"imu": ImuConfig, "gimbal": GimbalConfig, "site": SiteConfig,
@@ -244,7 +240,6 @@ def config_from_dict(data: dict[str, Any]) -> FirmwareConfig:
                 errors[sub] = _build_table(_ERROR_TABLES[sub], f"errors.{sub}", sub_value)
             tables["errors"] = SensorErrors(**errors)
         elif name == "vehicle":
-            from .vehicle import vehicle_config_from_dict   # vehicle.py imports this module
             tables["vehicle"] = vehicle_config_from_dict(value)
         elif name in _TOP_TABLES:
             tables[name] = _build_table(_TOP_TABLES[name], name, value)

@@ -45,8 +45,7 @@ from .config import FirmwareConfig
 from .earth import EARTH_RATE_RAD_S, dcm_body_to_nav, earth_rate_n, normal_gravity_mps2, rot_x, rot_z
 from .sensor_errors import SensorErrorModel
 from .trajectory import GimbalTrajectory
-from .vehicle import VehicleConfig, VehicleMotion, vehicle_kinematics
-from .vehicle import _radii
+from .vehicle import VehicleMotion, _radii, vehicle_kinematics
 from .vehicle import normal_gravity_nb as _normal_gravity
 
 DEG = math.pi / 180.0
@@ -93,7 +92,7 @@ class ImuSimulator:
         self._omega_ie_b = self.C_b_n.T @ self.omega_ie_n
         self._f_b = self.C_b_n.T @ self.f_n
         self.lever_arm_p_m = np.array(config.imu.lever_arm_m, dtype=float)
-        self.vehicle = VehicleMotion(config.vehicle or VehicleConfig(), site)
+        self.vehicle = VehicleMotion(config.vehicle, site)
         self.errors = SensorErrorModel(config.errors, self.dt_s,
                                        np.random.Generator(np.random.PCG64(seed)))
         self._next_sample: int | None = None

@@ -32,7 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from .config import MAX_RATE_DPS, ConfigError
+from .config_base import MAX_RATE_DPS, ConfigError
 from .earth import normal_gravity_mps2, radii_of_curvature_m
 
 DEG = math.pi / 180.0

@@ -139,8 +139,8 @@ def test_increments_match_an_independent_quadrature_of_the_profile():
     cfg = config_from_dict({"imu": {"rate_hz": RATE_HZ}, "site": SITE, "vehicle": profile_table()})
     traj = GimbalTrajectory(t0_s=-1.0)
     traj.hold_until(1.234)
-    end = traj.rotate("outer", math.pi, 15 * DEG)       # a motion that starts inside a sample,
-    end = traj.rotate("inner", -math.pi, 25 * DEG)      # then straight into another one
+    traj.rotate("outer", math.pi, 15 * DEG)             # a motion that starts inside a sample,
+    traj.rotate("inner", -math.pi, 25 * DEG)      # then straight into another one
     traj.hold_until(20.0)
     t_end = 13.0                                        # legs repeat at 11 s: covers a whole cycle and more
     sim = ImuSimulator(cfg)
@@ -163,7 +163,7 @@ def test_increments_match_an_independent_quadrature_of_the_profile():
 
 
 def test_static_vehicle_is_the_default_and_unchanged():
-    assert FirmwareConfig().vehicle is None
+    assert not FirmwareConfig().vehicle.moving
     cfg = config_from_dict({"vehicle": {"motion": "static"}})
     assert not cfg.vehicle.moving
 

@@ -5,7 +5,8 @@ gimbal holds attitude A) or running a rotation sequence (RINS). Each case goes t
 product's whole way, as a bench engineer's would:
 
     emulator (in-process, virtual bus, faster than real time)
-      -> DeviceLink (identity check, upload, START, heartbeat) + LogRecorder  -> LOG
+      -> DeviceSession (host_tools.device.session: prepare, upload, start, watch, stop;
+         the steps ``run`` takes on a bench) on a DeviceLink + LogRecorder  -> LOG
       -> host_tools.traffic.decode.decoder                                                   -> NPZ
       -> host_tools.nav strapdown (errors against the site's truth)
 
@@ -32,6 +33,7 @@ from tqdm import tqdm
 from host_tools.canbus.logs import LogRecorder
 from host_tools.contract.dbc import load_database
 from host_tools.device.link import DeviceLink
+from host_tools.device.session import DeviceSession
 from host_tools.emulation.seam import load_emulator_config, running_emulator, unique_virtual_channel
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import CommandError
@@ -112,32 +114,6 @@ class RecordUntil:
             self.done.set()
 
 
-def _drive(link: DeviceLink, sequence_id: int | None, motions, until: RecordUntil, progress) -> float:
-    """Identity, IDLE, upload/START (unless fixed), record until ``until`` is done.
-
-    Returns the wall time it took.
-    """
-    identity = link.wait_identity(DEVICE_TIMEOUT_S)
-    link.check_identity(identity)
-    link.start_heartbeat()
-    link.wait_state(("IDLE",), DEVICE_TIMEOUT_S)
-    if motions is not None:
-        link.upload([m.code for m in motions], motions[0].start)
-    if sequence_id is not None:
-        link.start_sequence(sequence_id)
-    wall0, last_progress, last_counter = time.monotonic(), time.monotonic(), None
-    while True:
-        progress(link.clock.time_s or 0.0)
-        if until.done.wait(0.05):
-            return time.monotonic() - wall0
-        if link.timeline.state == "FAULT":
-            raise CommandError(f"the device reported {', '.join(link.timeline.faults_seen())}")
-        if link.clock.sample_counter != last_counter:
-            last_counter, last_progress = link.clock.sample_counter, time.monotonic()
-        elif time.monotonic() - last_progress > DEVICE_TIMEOUT_S:
-            raise CommandError(f"no new IMU sample from the emulator for {DEVICE_TIMEOUT_S:.0f} s")
-
-
 def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: float, *,
              fd: bool, seed: int, imu_rate_hz: int | None = None, progress_queue=None,
              index: int = 0) -> CaseResult:
@@ -166,12 +142,21 @@ def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: flo
             until = RecordUntil(recorder, link, duration_s)
             link.taps.append(until)
             link.attach()
+            session = DeviceSession(link, timeout_s=DEVICE_TIMEOUT_S)
             try:
-                wall_s = _drive(link, sequence_id, motions, until, progress)
+                session.prepare()
+                if motions is not None:
+                    session.upload([m.code for m in motions], motions[0].start)
+                if sequence_id is not None:
+                    session.start(sequence_id)
+                wall0 = time.monotonic()
+                if session.watch(until=until.done, progress=progress):
+                    raise CommandError(f"the device reported {', '.join(session.faults)}")
+                wall_s = time.monotonic() - wall0
                 recorder.stop()          # the log ends at the duration; then the gimbal is stopped
                 reported_length = _reported_length(link.timeline)   # before STOP (IDLE reports none)
-                if sequence_id is not None:
-                    link.host_command("STOP")
+                session.end()
+                session.stop()
             finally:
                 link.close()
     finally:

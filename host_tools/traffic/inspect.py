@@ -233,16 +233,30 @@ class TrafficStats:
 
     Call it (or ``on_message_received``) with each frame; ``report()`` flushes and
     returns the figures (it may be called again after more frames).
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database
+        The DBC.
+    chunk_frames : int
+        Frames buffered before they are folded in one vectorised pass.
+    bitrate, data_bitrate : float
+        Nominal and CAN FD data-phase bit rates for the bus load, bit/s.
+    observer : DeviceObserver, optional
+        The device's clock and timeline for the report. Give the one a
+        :class:`~host_tools.device.link.DeviceLink` already feeds (one clock, one timeline,
+        each status frame decoded once); without it, this builds its own and feeds it.
     """
 
     def __init__(self, db, chunk_frames: int = CHUNK_FRAMES, bitrate: float = DEFAULT_BITRATE,
-                 data_bitrate: float = DEFAULT_DATA_BITRATE):
+                 data_bitrate: float = DEFAULT_DATA_BITRATE, observer: DeviceObserver | None = None):
         self.db = db
         self.bitrate, self.data_bitrate = bitrate, data_bitrate
         self._frame_time_s: dict[tuple, float] = {}
         self._unknown_bus_time_s = 0.0
         self.chunk_frames = chunk_frames
-        self.observer = DeviceObserver(db)
+        self._feeds_observer = observer is None
+        self.observer = DeviceObserver(db) if observer is None else observer
         self._stats: dict[int, MessageStats] = {}
         self._messages = {}
         for message in sorted(db.messages, key=lambda m: m.frame_id):
@@ -292,6 +306,8 @@ class TrafficStats:
         intact_of: dict[int, bool] = {}
         for frame_id, indices in by_id.items():
             intact_of.update(self._fold_message(frame_id, [frames[i] for i in indices], indices))
+        if not self._feeds_observer:
+            return
         for i, msg in enumerate(frames):
             if intact_of.get(i) and msg.arbitration_id in self._observed_ids:
                 self.observer.on_intact_message(msg)

@@ -22,7 +22,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
 
-from .config_base import MAX_RATE_DPS, ConfigError
+from .config_base import MAX_RATE_DPS, MIN_RATE_DPS, ConfigError
 from .vehicle import VehicleConfig, vehicle_config_from_dict
 
 IMU_FORMATS = ("classic", "fd")
@@ -130,7 +130,7 @@ class GimbalConfig(_Table):
     """``[gimbal]``: rate (deg/s), dwell (s), acceleration (deg/s^2; 0 = instant), travel limits (deg)."""
 
     TABLE: ClassVar[str] = "gimbal"
-    rate_dps: float = _spec(10.0, "float", _range(0, MAX_RATE_DPS, lo_open=True))
+    rate_dps: float = _spec(10.0, "float", _range(MIN_RATE_DPS, MAX_RATE_DPS))
     dwell_s: float = _spec(10.0, "float", _non_negative)
     accel_dps2: float = _spec(0.0, "float", _non_negative)
     outer_travel_limit_deg: float = _spec(math.inf, "float", _positive_or_inf)

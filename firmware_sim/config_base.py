@@ -6,6 +6,9 @@ A module of its own so that the tables parsed elsewhere (``vehicle.py``) and
 
 MAX_RATE_DPS = 100.0
 """Highest gimbal rate, deg/s: ``[gimbal] rate_dps``, HostCommand SET_RATE and the vehicle's body rates."""
+MIN_RATE_DPS = 1.0
+"""Lowest gimbal rate, deg/s (``[gimbal] rate_dps``, SET_RATE): a 180-degree motion takes at most
+3 minutes, so a motion in progress when STOP, RESET or a fault comes ends soon."""
 
 
 class ConfigError(ValueError):

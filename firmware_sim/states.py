@@ -13,7 +13,10 @@ States (DBC value table State) and what moves them:
     RUNNING, STOPPING, HOMING --watchdog-->        FAULT (FaultWatchdog; a motion in
                                                    progress is finished, then HOLD)
     FAULT    --CLEAR_FAULT (holding)-->            IDLE
+    FAULT    --STOP-->                             FAULT (accepted: the motion in progress
+                                                   ends, then HOLD, as the fault does anyway)
     any      --RESET (not rotating)-->             BOOT
+    FAULT    --RESET (rotating)-->                 BOOT when the motion in progress ends
 
 A running sequence repeats until stopped: step i is motion i then a dwell of
 ``dwell_s``; CycleCount counts completed periods. Every command is answered with an
@@ -31,7 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .config import MAX_RATE_DPS, GimbalConfig, WatchdogConfig
+from .config import MAX_RATE_DPS, MIN_RATE_DPS, GimbalConfig, WatchdogConfig
 from .gimbal import Attitude, Motion, TravelLimits, Winding, first_travel_violation, homing_motions
 from .protocol import MOTION_NONE, NO_STEP, Command, Phase, RejectReason, State
 from .sequences import BUILTIN_SEQUENCES, UPLOADED_ID, Rejection, Sequence, UploadSession
@@ -116,6 +119,7 @@ class GimbalController:
         self.upload: UploadSession | None = None
         self.fault_watchdog = False
         self._homing_plan: list[Motion] = []
+        self._reset_at_motion_end = False   # RESET accepted in FAULT while rotating
         self._last_alive_s = self.now_s
         self._timer_s: float | None = self.now_s + self.boot_time_s
 
@@ -172,7 +176,9 @@ class GimbalController:
         self.winding = self.winding.after(self.motion)
         self.motion = None
         self.phase = Phase.HOLD
-        if self.state == State.RUNNING:
+        if self._reset_at_motion_end:
+            self._boot()
+        elif self.state == State.RUNNING:
             if self.dwell_s > 0:
                 self.phase = Phase.DWELL
                 self._timer_s = self.now_s + self.dwell_s
@@ -231,6 +237,9 @@ class GimbalController:
         if command == Command.REQUEST_IDENTITY:
             return ACCEPTED
         if command == Command.RESET:
+            if self.phase == Phase.ROTATING and self.state == State.FAULT:
+                self._reset_at_motion_end = True    # a motion is never cut short
+                return ACCEPTED
             if self.phase == Phase.ROTATING:
                 return Ack.reject(RejectReason.WRONG_STATE)
             self._boot()
@@ -244,7 +253,7 @@ class GimbalController:
             self._go_idle()
             return ACCEPTED
         if self.state == State.FAULT:
-            return Ack.reject(RejectReason.FAULT_ACTIVE)
+            return ACCEPTED if command == Command.STOP else Ack.reject(RejectReason.FAULT_ACTIVE)
         if command == Command.STOP:
             return self._stop()
         if self.state != State.IDLE:
@@ -255,7 +264,7 @@ class GimbalController:
             return self._home()
         if command == Command.SET_RATE:
             rate_dps = argument * SET_RATE_LSB_DPS
-            if not 0 < rate_dps <= MAX_RATE_DPS:
+            if not MIN_RATE_DPS <= rate_dps <= MAX_RATE_DPS:
                 return Ack.reject(RejectReason.BAD_ARGUMENT)
             self.rate_dps = rate_dps
             return ACCEPTED

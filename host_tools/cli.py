@@ -9,17 +9,21 @@ Each subcommand is a module in ``host_tools.commands`` that defines
 
 Modules are found by name, so adding a subcommand never edits this file.
 A user's mistake raises ``UsageError`` (exit 2) or ``CommandError`` (exit 1): one line
-on stderr, never a traceback.
+on stderr, never a traceback; argparse's own errors are one line too
+(``host_tools.arguments.OneLineParser``). Any other exception is a bug: it is reported
+in one line as an internal error (exit 1); ``RINS_TRACEBACK=1`` shows its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
 from host_tools import commands
+from host_tools.arguments import OneLineParser
 from host_tools.exceptions import CommandError, UsageError
 
 
@@ -30,7 +34,7 @@ def _command_modules():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="rins-host",
         description="Bench host tools for a dual-axis RINS gimbal controller on CAN.",
     )
@@ -61,6 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rins-host {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - the last resort of the promise: one line, never a traceback
+        if os.environ.get("RINS_TRACEBACK"):
+            raise
+        where = f"{type(exc).__name__}: {str(exc).splitlines()[0]}" if str(exc) else type(exc).__name__
+        print(f"rins-host {args.command}: internal error ({where}); please report it "
+              "(RINS_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

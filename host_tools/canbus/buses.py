@@ -20,7 +20,13 @@ from pathlib import Path
 
 import can
 
+from host_tools.arguments import number
 from host_tools.exceptions import CommandError, UsageError
+
+#: Bit rates a CAN controller runs at, bit/s: nominal (ISO 11898-1 up to 1 Mbit/s) and
+#: the CAN FD data phase (transceivers go to 8-12 Mbit/s).
+BITRATE_RANGE_BPS = (1_000, 1_000_000)
+DATA_BITRATE_RANGE_BPS = (1_000, 16_000_000)
 
 BUS_EXAMPLES = (
     "  --interface virtual --channel bench        in-process (tests, with the emulator as a thread)\n"
@@ -35,8 +41,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("bus")
     group.add_argument("--interface", help="python-can interface: virtual, socketcan, remote, pcan, ...")
     group.add_argument("--channel", help="the interface's channel: vcan0, ws://127.0.0.1:PORT/, a virtual name")
-    group.add_argument("--bitrate", type=int, help="nominal bit rate in bit/s (interfaces that set it)")
-    group.add_argument("--data-bitrate", type=int, help="CAN FD data-phase bit rate in bit/s (with --fd)")
+    group.add_argument("--bitrate", type=number(int, *BITRATE_RANGE_BPS), help="nominal bit rate in bit/s (interfaces that set it)")
+    group.add_argument("--data-bitrate", type=number(int, *DATA_BITRATE_RANGE_BPS), help="CAN FD data-phase bit rate in bit/s (with --fd)")
     group.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
     group.add_argument("--bus-config", metavar="FILE", type=Path,
                        help="python-can config file; its [default] section fills what the options leave out")

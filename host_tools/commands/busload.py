@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from host_tools.arguments import number
+from host_tools.canbus.buses import BITRATE_RANGE_BPS, DATA_BITRATE_RANGE_BPS
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.exceptions import UsageError
 from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, total_load
@@ -17,11 +19,11 @@ IMU_RATE_RANGE_HZ = (100, 1000)  # the ImuSync.ImuRate signal's range
 def add_arguments(parser) -> None:
     parser.add_argument("dbc", nargs="?", default=str(DEFAULT_DBC_PATH), metavar="DBC",
                         help="the DBC (default: the project's dbc/rins_gimbal.dbc)")
-    parser.add_argument("--bitrate", type=float, default=1_000_000, metavar="B",
+    parser.add_argument("--bitrate", type=number(float, *BITRATE_RANGE_BPS), default=1_000_000, metavar="B",
                         help="nominal bit rate, bit/s (default 1000000)")
-    parser.add_argument("--data-bitrate", type=float, default=2_000_000, metavar="B",
+    parser.add_argument("--data-bitrate", type=number(float, *DATA_BITRATE_RANGE_BPS), default=2_000_000, metavar="B",
                         help="CAN FD data-phase bit rate, bit/s (default 2000000; used with --fd)")
-    parser.add_argument("--imu-rate", type=float, default=None, metavar="HZ",
+    parser.add_argument("--imu-rate", type=number(float, *IMU_RATE_RANGE_HZ), default=None, metavar="HZ",
                         help="IMU output rate, 100 to 1000 Hz (default: the IMU messages' cycle time, 200 Hz)")
     parser.add_argument("--fd", action="store_true",
                         help="the IMU sends ImuFd (CAN FD, bit-rate switch) instead of the four ImuClassic frames")
@@ -41,12 +43,6 @@ examples:
 
 
 def run(args) -> int:
-    for flag, value in (("--bitrate", args.bitrate), ("--data-bitrate", args.data_bitrate)):
-        if not value > 0:
-            raise UsageError(f"{flag} must be positive, got {value:g}")
-    if args.imu_rate is not None and not IMU_RATE_RANGE_HZ[0] <= args.imu_rate <= IMU_RATE_RANGE_HZ[1]:
-        raise UsageError(f"--imu-rate must be {IMU_RATE_RANGE_HZ[0]} to {IMU_RATE_RANGE_HZ[1]} Hz, "
-                         f"got {args.imu_rate:g}")
     dbc = Path(args.dbc)
     db = load_user_database(dbc)
     fmt = "fd" if args.fd else "classic"

@@ -260,6 +260,28 @@ def test_reset_goes_to_boot_and_clears_ram_but_not_the_attitude():
     assert (c.state, c.attitude) == (State.IDLE, Attitude.D)
 
 
+def test_stop_and_reset_act_in_fault_while_the_motion_finishes():
+    """Issue 16: a motion started before a watchdog fault could not be stopped over CAN."""
+    c = idle(timeout_s=0.5)
+    t0 = c.now_s
+    cmd(c, Command.START_SEQUENCE, 3)
+    at(c, t0 + 0.6)
+    assert (c.state, c.phase) == (State.FAULT, Phase.ROTATING)
+    assert cmd(c, Command.STOP).accepted and c.state == State.FAULT
+    assert cmd(c, Command.RESET).accepted and c.phase == Phase.ROTATING   # never cut short
+    at(c, t0 + MOTION_S + 0.01)
+    assert (c.state, c.fault_watchdog, c.phase) == (State.BOOT, False, Phase.HOLD)
+    at(c, c.now_s + BOOT_S)
+    assert (c.state, c.attitude) == (State.IDLE, Attitude.D)
+
+
+@pytest.mark.parametrize("rate_dps", [0.001, 0.01, 0.999])
+def test_set_rate_slower_than_a_gimbal_turns_is_refused(rate_dps):
+    c = idle()
+    unchanged(c, cmd(c, Command.SET_RATE, 0, round(rate_dps * 1000)), R.BAD_ARGUMENT)
+    assert cmd(c, Command.SET_RATE, 0, 1000).accepted and c.rate_dps == 1.0
+
+
 def test_reset_from_fault_and_from_idle():
     c = idle(timeout_s=0.5)
     cmd(c, Command.START_SEQUENCE, 3)
@@ -339,12 +361,13 @@ def test_clear_fault_without_fault_is_wrong_state():
     unchanged(c, cmd(c, Command.CLEAR_FAULT), R.WRONG_STATE)
 
 
-def test_fault_active_rejects_everything_but_clear_reset_identity():
+def test_fault_active_rejects_everything_but_stop_clear_reset_identity():
     c = idle(timeout_s=0.5)
     cmd(c, Command.START_SEQUENCE, 3)
     at(c, c.now_s + 5)
     assert c.state == State.FAULT and c.phase == Phase.HOLD
-    for code in (Command.START_SEQUENCE, Command.STOP, Command.HOME, Command.SET_RATE, Command.SET_DWELL):
+    assert cmd(c, Command.STOP).accepted and c.state == State.FAULT    # holding already: nothing to stop
+    for code in (Command.START_SEQUENCE, Command.HOME, Command.SET_RATE, Command.SET_DWELL):
         unchanged(c, cmd(c, code, 3, 1000), R.FAULT_ACTIVE)
     unchanged(c, c.upload_begin(2, 0), R.FAULT_ACTIVE)
     unchanged(c, c.upload_step(0, 0), R.FAULT_ACTIVE)

@@ -79,9 +79,11 @@ def run_process(argv: list[str], timeout_s: float = 60.0, cwd: Path | None = Non
 
 
 def assert_promise(result: Outcome, allowed: tuple[int, ...] = (0, 1, 2)) -> None:
-    """Exit status allowed, no traceback, and a usage error (2) in exactly one line."""
+    """Exit status allowed, no traceback (nor the CLI's last-resort "internal error", which
+    stands for one), and a usage error (2) in exactly one line."""
     assert result.status in allowed, result.describe()
-    assert "Traceback" not in result.err and "Exception ignored" not in result.err, result.describe()
+    for sign in ("Traceback", "Exception ignored", "internal error"):
+        assert sign not in result.err, result.describe()
     if result.status == 2:
         lines = [line for line in result.err.splitlines() if line.strip()]
         assert len(lines) == 1 and "error" in lines[0], result.describe()

@@ -266,6 +266,8 @@ def load_config(path: str | os.PathLike | None) -> FirmwareConfig:
         raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{where}: not a UTF-8 text file (TOML is UTF-8): byte {exc.start}") from None
     try:
         return config_from_dict(data)
     except ConfigError as exc:

@@ -39,6 +39,10 @@ _SCHEMA: dict[str, dict[str, int]] = {
                      "vrw_ug_rthz": 3, "bias_instability_ug": 3, "bias_instability_tau_s": 0},
 }
 _IGNORED_TABLES = ("imu", "watchdog")
+#: Gimbal rates the device takes, deg/s ([gimbal] rate_dps, SET_RATE; docs/firmware.md).
+GIMBAL_RATE_RANGE_DPS = (1.0, 100.0)
+#: Dwells the device takes, s (SET_DWELL: up to 24 h).
+DWELL_RANGE_S = (0.0, 86_400.0)
 _INFINITE_OK = ("outer_travel_limit_deg", "inner_travel_limit_deg")
 
 
@@ -139,6 +143,13 @@ def _instrument(table: dict[str, np.ndarray], bias_key: str, bias_unit: float,
                             instability_tau_s=float(tau))
 
 
+def _dwell_s(value: float, path: str) -> float:
+    if not DWELL_RANGE_S[0] <= value <= DWELL_RANGE_S[1]:
+        raise UsageError(f"{path}: [gimbal] dwell_s = {value:g}: must be >= {DWELL_RANGE_S[0]:g} "
+                         f"and <= {DWELL_RANGE_S[1]:g}")
+    return float(value)
+
+
 def error_config_from_dict(data: dict, path: str = "<config>") -> ErrorConfig:
     """Build an :class:`ErrorConfig` from parsed TOML; raises UsageError naming the key."""
     t = _read_tables(data, path)
@@ -147,8 +158,9 @@ def error_config_from_dict(data: dict, path: str = "<config>") -> ErrorConfig:
     if not -90.0 < lat_deg < 90.0:
         raise UsageError(f"{path}: [site] latitude_deg = {lat_deg:g}: must be > -90 and < 90")
     rate = t["gimbal"].get("rate_dps", np.array([10.0]))[0]
-    if not 0.0 < rate <= 100.0:
-        raise UsageError(f"{path}: [gimbal] rate_dps = {rate:g}: must be > 0 and <= 100")
+    if not GIMBAL_RATE_RANGE_DPS[0] <= rate <= GIMBAL_RATE_RANGE_DPS[1]:
+        raise UsageError(f"{path}: [gimbal] rate_dps = {rate:g}: must be >= {GIMBAL_RATE_RANGE_DPS[0]:g} "
+                         f"and <= {GIMBAL_RATE_RANGE_DPS[1]:g}")
     return ErrorConfig(
         site=Site(latitude_rad=math.radians(lat_deg),
                   longitude_rad=math.radians(site.get("longitude_deg", np.array([127.0]))[0]),
@@ -157,7 +169,7 @@ def error_config_from_dict(data: dict, path: str = "<config>") -> ErrorConfig:
                   pitch_deg=site.get("pitch_deg", np.array([0.0]))[0],
                   roll_deg=site.get("roll_deg", np.array([0.0]))[0]),
         gimbal_rate_dps=float(rate),
-        dwell_s=float(t["gimbal"].get("dwell_s", np.array([10.0]))[0]),
+        dwell_s=_dwell_s(t["gimbal"].get("dwell_s", np.array([10.0]))[0], path),
         gyro=_instrument(t["errors.gyro"], "bias_dph", _DPH, "arw_dpsh", math.radians(1.0) / 60.0,
                          "bias_instability_dph"),
         accel=_instrument(t["errors.accel"], "bias_ug", _UG, "vrw_ug_rthz", _UG,
@@ -177,4 +189,6 @@ def load_error_config(path: str | os.PathLike | None) -> ErrorConfig:
         raise UsageError(f"{where}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"{where}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{where}: not a UTF-8 text file (TOML is UTF-8): byte {exc.start}") from None
     return error_config_from_dict(data, where)

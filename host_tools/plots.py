@@ -43,15 +43,10 @@ def navigation_errors_figure(results, title: str = "Navigation errors"):
     return fig
 
 
-def save_figure(fig, path: str | os.PathLike) -> None:
-    """Save as PNG through a temporary file (an earlier plot survives a failure)."""
-    path = os.fspath(path)
-    if not path.endswith(".png"):
-        raise CommandError(f"{path}: the plot must be a .png file")
-    tmp = path + ".tmp.png"
+def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> None:
+    """Save ``fig`` as PNG at ``path`` (a command's temporary, ``host_tools.outputs``) and close it."""
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        fig.savefig(path, dpi=dpi, format="png")
     except OSError as exc:
         raise CommandError(f"{path}: cannot write the plot: {exc.strerror or exc}") from None
     finally:

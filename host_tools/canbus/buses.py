@@ -42,7 +42,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--interface", help="python-can interface: virtual, socketcan, remote, pcan, ...")
     group.add_argument("--channel", help="the interface's channel: vcan0, ws://127.0.0.1:PORT/, a virtual name")
     group.add_argument("--bitrate", type=number(int, *BITRATE_RANGE_BPS), help="nominal bit rate in bit/s (interfaces that set it)")
-    group.add_argument("--data-bitrate", type=number(int, *DATA_BITRATE_RANGE_BPS), help="CAN FD data-phase bit rate in bit/s (with --fd)")
+    group.add_argument("--data-bitrate", type=number(int, *DATA_BITRATE_RANGE_BPS),
+                       help="CAN FD data-phase bit rate in bit/s (with --fd)")
     group.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
     group.add_argument("--bus-config", metavar="FILE", type=Path,
                        help="python-can config file; its [default] section fills what the options leave out")

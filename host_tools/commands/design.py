@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
-from host_tools.exceptions import UsageError
-from host_tools.sequences.conditions import NORM_DEFINITION, require_positive
+from host_tools.arguments import number
+from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS
+from host_tools.sequences.conditions import NORM_DEFINITION
 from host_tools.sequences.design import (
     MAX_DWELL_AWARE_LENGTH,
     MAX_LENGTH,
@@ -25,15 +26,17 @@ HELP = "find every feasible closed sequence of N motions that cancels the attitu
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--length", type=int, required=True, metavar="N",
+    parser.add_argument("--length", type=number(int), required=True, metavar="N",
                         help=f"number of motions, even, {MIN_LENGTH} to {MAX_LENGTH}")
     parser.add_argument("--start", default="A", metavar="ATT", help="start attitude A, B, C or D (default A)")
     parser.add_argument("--count", action="store_true", help="print the number of sequences alone on the last line")
     parser.add_argument("--rank", default="velocity", choices=("velocity", "position", "winding"),
                         help="order by the velocity or position norm per period, or by gimbal winding")
-    parser.add_argument("--top", type=int, default=10, metavar="K", help="list the best K (default 10)")
-    parser.add_argument("--rate", type=float, default=10.0, metavar="DEG_S", help="gimbal rate, deg/s (default 10)")
-    parser.add_argument("--dwell", type=float, default=10.0, metavar="S", help="dwell after every motion, s (default 10)")
+    parser.add_argument("--top", type=number(int, 1), default=10, metavar="K", help="list the best K (default 10)")
+    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), default=10.0, metavar="DEG_S",
+                        help="gimbal rate, deg/s (default 10)")
+    parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S, low_open=True), default=10.0, metavar="S",
+                        help="dwell after every motion, s (default 10)")
     parser.add_argument("--with-dwells", action="store_true",
                         help=f"instead: the closed sequences (N <= {MAX_DWELL_AWARE_LENGTH}) whose attitude error "
                              "including the dwells vanishes at some rate x dwell")
@@ -59,10 +62,6 @@ examples:
 def run(args) -> int:
     check_length(args.length, MAX_DWELL_AWARE_LENGTH if args.with_dwells else MAX_LENGTH)
     check_start(args.start)
-    require_positive(args.rate, "--rate")
-    require_positive(args.dwell, "--dwell")
-    if args.top < 1:
-        raise UsageError(f"--top must be at least 1, got {args.top}")
     if args.with_dwells:
         return _run_with_dwells(args)
     result = design(args.length, args.start, math.radians(args.rate), args.dwell)

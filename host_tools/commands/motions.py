@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
+from host_tools.arguments import number
+from host_tools.error_config import GIMBAL_RATE_RANGE_DPS
 from host_tools.exceptions import CommandError
-from host_tools.sequences.conditions import require_positive
 from host_tools.sequences.motion_errors import BIAS_TERMS, TERMS, format_axis_errors, motion_table, never_excited_terms
 
 NAME = "motions"
@@ -19,7 +20,7 @@ AGREEMENT_RAD = 1e-9
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--rate", type=float, default=10.0, metavar="DEG_S",
+    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), default=10.0, metavar="DEG_S",
                         help="gimbal rate W of every 180-degree motion, deg/s (default 10)")
     parser.add_argument("--json", action="store_true", help="numbers as JSON instead of the table")
     parser.epilog = """\
@@ -43,7 +44,6 @@ def _rate_text(omega_p: np.ndarray) -> str:
 
 
 def run(args) -> int:
-    require_positive(args.rate, "--rate")
     rate_rad_s = math.radians(args.rate)
     rows = motion_table(rate_rad_s)
     worst = max(float(np.abs(r["closed"] - r["numerical"]).max()) for r in rows)

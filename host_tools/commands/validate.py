@@ -7,8 +7,10 @@ import math
 
 import numpy as np
 
-from host_tools.error_config import load_error_config
-from host_tools.exceptions import UsageError
+from host_tools.arguments import number
+from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS, load_error_config
+from host_tools.outputs import OutputSet
+from host_tools.plots import save_figure
 from host_tools.sequences.conditions import (
     NORM_DEFINITION,
     Validation,
@@ -29,14 +31,15 @@ _URAD = 1e6
 
 def add_arguments(parser) -> None:
     parser.add_argument("steps", metavar="STEPS", help='the sequence, e.g. "Az+ Dz+ Ax+ Bz- Cx+ Dx+ Cz- Bx+"')
-    parser.add_argument("--rate", type=float, default=None, metavar="DEG_S",
+    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), default=None, metavar="DEG_S",
                         help="gimbal rate of every motion, deg/s (default: --errors file's, else 10)")
-    parser.add_argument("--dwell", type=float, default=None, metavar="S",
+    parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S, low_open=True), default=None, metavar="S",
                         help="dwell after every motion, s (default: --errors file's, else 10)")
     parser.add_argument("--start", default=None, metavar="ATT", help="required start attitude A, B, C or D")
-    parser.add_argument("--heading", type=float, default=None, metavar="DEG",
+    parser.add_argument("--heading", type=number(float, -360, 360), default=None, metavar="DEG",
                         help="vehicle heading, deg clockwise from north (default 0: C_b^n = I)")
-    parser.add_argument("--latitude", type=float, default=None, metavar="DEG",
+    parser.add_argument("--latitude", type=number(float, -90, 90, low_open=True, high_open=True), default=None,
+                        metavar="DEG",
                         help="latitude for g and the full model, deg (default 37)")
     parser.add_argument("--errors", default=None, metavar="FILE",
                         help="the emulator's TOML (docs/config.md): use its gyro errors instead of the nominal sizes")
@@ -72,6 +75,13 @@ examples:
 
 
 def run(args) -> int:
+    with OutputSet(inputs=[args.errors]) as outputs:
+        if args.plot:
+            outputs.add(args.plot, "--plot", suffixes=(".png",))
+        return _validate(args, outputs)
+
+
+def _validate(args, outputs: OutputSet) -> int:
     config = load_error_config(args.errors) if args.errors else None
     rate_dps = _pick(args.rate, config and config.gimbal_rate_dps, 10.0)
     dwell_s = _pick(args.dwell, config and config.dwell_s, 10.0)
@@ -79,8 +89,6 @@ def run(args) -> int:
     latitude = _pick(args.latitude, config and math.degrees(config.site.latitude_rad), 37.0)
     require_positive(rate_dps, "--rate" if args.rate is not None or not config else "[gimbal] rate_dps of --errors")
     require_positive(dwell_s, "--dwell" if args.dwell is not None or not config else "[gimbal] dwell_s of --errors")
-    if not -90.0 < latitude < 90.0:
-        raise UsageError(f"--latitude must be between -90 and 90, got {latitude:g}")
     if args.start is not None:
         check_start(args.start)
     result = validate_text(args.steps, rate_dps, dwell_s, start=args.start, heading_deg=heading,
@@ -90,9 +98,9 @@ def run(args) -> int:
     if args.model == "full":
         full = full_model_period(result, math.radians(latitude))
     if args.plot:
-        plot_validation(result, values, args.plot)
+        plot_validation(result, values, outputs.temporary(args.plot))
     if args.json:
-        print(json.dumps(_as_json(result, values, full), indent=1))
+        print(json.dumps(_as_json(result, values, full), indent=1, allow_nan=False))
     else:
         _print_report(result, values, bool(config), full)
     return 0 if result.meets_conditions_1_to_3 else 1
@@ -252,9 +260,4 @@ def plot_validation(result: Validation, values: np.ndarray, path: str) -> None:
     fig.suptitle(f"{format_sequence(result.motions)}: W {math.degrees(result.rate_rad_s):g} deg/s, "
                  f"dwell {result.dwell_s:g} s (simplified model)", fontsize=9)
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=100)
-    except OSError as exc:
-        raise UsageError(f"cannot write the plot {path}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, dpi=100)

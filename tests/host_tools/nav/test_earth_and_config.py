@@ -57,7 +57,7 @@ def test_navgrade_file_in_si(dbc_path):
     ({"errors": {"accel": {"bias_ug": [0, "x", 0]}}}, "must be numbers"),
     ({"errors": {"accel": {"bias_ug": [0, float("nan"), 0]}}}, "must be finite"),
     ({"site": {"latitude_deg": 90.0}}, "must be > -90 and < 90"),
-    ({"gimbal": {"rate_dps": 0.0}}, "must be > 0 and <= 100"),
+    ({"gimbal": {"rate_dps": 0.0}}, "must be >= 1 and <= 100"),
 ])
 def test_bad_error_files(data, message):
     with pytest.raises(UsageError, match=message):

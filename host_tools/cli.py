@@ -53,7 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:       # --help, --version, or argparse's one-line error
+        return exc.code if isinstance(exc.code, int) else 0
     try:
         return int(args._run(args) or 0)
     except UsageError as exc:

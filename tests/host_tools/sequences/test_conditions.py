@@ -143,9 +143,9 @@ def test_cli_exit_statuses(capsys, tmp_path):
     (["Az+ Ax+"], "step 2 'Ax+' starts at A but step 1 'Az+' ends at D"),
     ([OPT8, "--start", "B"], "step 1 'Az+' starts at A, not at the start attitude B"),
     ([OPT8, "--start", "E"], "start attitude 'E'"),
-    ([OPT8, "--rate", "0"], "--rate must be a positive number"),
-    ([OPT8, "--dwell", "-1"], "--dwell must be a positive number"),
-    ([OPT8, "--latitude", "95"], "--latitude must be between"),
+    ([OPT8, "--rate", "0"], "argument --rate: must be a finite number >= 1 and <= 100, got '0'"),
+    ([OPT8, "--dwell", "-1"], "argument --dwell: must be a finite number > 0 and <= 86400, got '-1'"),
+    ([OPT8, "--latitude", "95"], "argument --latitude: must be a finite number > -90 and < 90, got '95'"),
     ([OPT8, "--errors", "/nonexistent.toml"], "cannot read"),
 ])
 def test_cli_bad_input_one_line_exit_2(capsys, argv, message):

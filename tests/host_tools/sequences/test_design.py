@@ -170,9 +170,9 @@ def test_cli_top_lists(capsys):
     (["--length", "0"], "--length 0 is out of range: supported are even lengths 2 to 18"),
     (["--length", "20"], "--length 20 is out of range"),
     (["--length", "8", "--start", "Q"], "start attitude 'Q'"),
-    (["--length", "8", "--rate", "-3"], "--rate must be a positive number"),
-    (["--length", "8", "--dwell", "0"], "--dwell must be a positive number"),
-    (["--length", "8", "--top", "0"], "--top must be at least 1"),
+    (["--length", "8", "--rate", "-3"], "argument --rate: must be a finite number >= 1"),
+    (["--length", "8", "--dwell", "0"], "argument --dwell: must be a finite number > 0"),
+    (["--length", "8", "--top", "0"], "argument --top: must be an integer >= 1"),
     (["--length", "12", "--with-dwells"], "--length 12 is out of range: supported are even lengths 2 to 10"),
 ])
 def test_cli_bad_input(capsys, argv, message):

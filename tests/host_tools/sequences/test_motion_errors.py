@@ -158,4 +158,4 @@ def test_cli_bad_rate(capsys):
 
     assert main(["motions", "--rate", "-5"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--rate must be a positive number" in err
+    assert err.count("\n") == 1 and "argument --rate: must be a finite number >= 1 and <= 100" in err

@@ -34,10 +34,15 @@ from pathlib import Path
 import can
 import can.cli
 
+from host_tools.arguments import number
 from host_tools.exceptions import CommandError, UsageError
 
 ENV_OPT_IN = "RINS_BUS_ENV"        # =1: every command reads python-can's CAN_* variables, as with --bus-env
 BUS_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "can_filters")
+#: Bit rates a CAN controller runs at, bit/s: nominal (ISO 11898-1 up to 1 Mbit/s) and
+#: the CAN FD data phase (transceivers go to 8-12 Mbit/s).
+BITRATE_RANGE_BPS = (1_000, 1_000_000)
+DATA_BITRATE_RANGE_BPS = (1_000, 16_000_000)
 
 BUS_EXAMPLES = (
     "  -i virtual -c bench                        in-process (tests, with the emulator as a thread)\n"
@@ -61,9 +66,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """Add python-can's bus options (``can.cli.add_bus_arguments``) and --bus-config, --bus-env."""
     can.cli.add_bus_arguments(parser, filter_arg=True)
     group = next(g for g in parser._action_groups if g.title == "bus arguments")
+    ranges = {"bitrate": BITRATE_RANGE_BPS, "data_bitrate": DATA_BITRATE_RANGE_BPS}
     for action in group._group_actions:
         if action.dest in ("can_filters", "timing"):
             action.__class__ = type(f"Quiet{type(action).__name__}", (_Quiet, type(action)), {})
+        if action.dest in ranges:          # python-can's int, within what a controller runs at
+            action.type = number(int, *ranges[action.dest])
     group.add_argument("--bus-config", metavar="FILE[:SECTION]", type=str,
                        help="python-can config file: [default], then [SECTION] over it, fill what the "
                             "command line leaves out")

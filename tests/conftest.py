@@ -6,6 +6,7 @@ import can
 import pytest
 
 from tests.helpers.emulator import start_emulator
+from tests.helpers.processes import processes, remote_url  # noqa: F401 - fixtures for the two-process tests
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DBC_PATH = REPO_ROOT / "dbc" / "rins_gimbal.dbc"

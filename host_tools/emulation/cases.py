@@ -44,8 +44,8 @@ from host_tools.sequences.motions import resolve_sequence
 from host_tools.traffic.decode.decoder import decode_log
 
 #: Device time the host may lag behind the emulator (the host bus's receive queue holds
-#: this much traffic). Well below the watchdog's 1 s, so heartbeats paced by the
-#: device clock (DeviceLink) always arrive in time.
+#: this much traffic). The lag does not starve the watchdog: it times the host's
+#: silence on the wall clock too, and DeviceLink heartbeats at 10 Hz of wall time.
 HOST_LAG_S = 0.2
 NAV_OUTPUT_INTERVAL_S = 10.0
 DEVICE_TIMEOUT_S = 5.0

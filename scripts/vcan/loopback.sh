@@ -7,7 +7,8 @@
 # Environment: RINS_VCAN_RUN_S (rins-host run --duration, device seconds, default 2.5),
 #              RINS_VCAN_SPEED (rins-fw --speed, default 0.25: in the VM the emulator
 #              keeps its schedule at that speed), RINS_VCAN_MODES (default "classic fd"),
-#              RINS_VCAN_SEQUENCE (default OPT8).
+#              RINS_VCAN_SEQUENCE (default OPT8), RINS_PYTHON (the Python that has the
+#              project installed; default python3 on PATH).
 #
 # OUT_DIR/
 #   vcan-up.log, vcan-up.rc         modprobe vcan, ip link add/mtu 72/up
@@ -23,7 +24,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
 out="${1:-${RINS_OUT:?no OUT_DIR given and RINS_OUT unset}}"
 ch="${2:-vcan0}"
-bin="$repo/.venv/bin"
+py="${RINS_PYTHON:-python3}"   # the interpreter that runs the tests (tests/vcan/conftest.py sets it)
 run_s="${RINS_VCAN_RUN_S:-2.5}"
 speed="${RINS_VCAN_SPEED:-0.25}"
 modes="${RINS_VCAN_MODES:-classic fd}"
@@ -54,7 +55,7 @@ stop() {
 echo $? > "$out/vcan-up.rc"
 [[ $(cat "$out/vcan-up.rc") == 0 ]] || exit 1
 
-"$bin/python" "$here/socket_check.py" "$ch" "$out/socket" > "$out/socket.log" 2>&1
+"$py" "$here/socket_check.py" "$ch" "$out/socket" > "$out/socket.log" 2>&1
 echo $? > "$out/socket.rc"
 
 for mode in $modes; do
@@ -65,10 +66,10 @@ for mode in $modes; do
     stdbuf -oL candump -L "$ch" > "$d/candump.log" 2> "$d/candump.err" &
     dump_pid=$!
     t0=$(now)
-    "$bin/rins-fw" --interface socketcan --channel "$ch" "${fd_flag[@]}" --speed "$speed" \
+    "$py" -m firmware_sim.cli --interface socketcan --channel "$ch" "${fd_flag[@]}" --speed "$speed" \
         --config "$here/loopback.toml" > "$d/fw.log" 2>&1 &
     fw_pid=$!
-    "$bin/rins-host" run --interface socketcan --channel "$ch" "${fd_flag[@]}" \
+    "$py" -m host_tools.cli run --interface socketcan --channel "$ch" "${fd_flag[@]}" \
         --sequence "$sequence" --duration "$run_s" --timeout "$host_timeout_s" \
         -o "$d/host.log" > "$d/host.out" 2>&1
     echo $? > "$d/host.rc"

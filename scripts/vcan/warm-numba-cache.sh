@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Compile rins-fw's numba kernels on the host into CACHE_DIR, for the vcan test VM.
 #
-# Usage: scripts/vcan/warm-numba-cache.sh CACHE_DIR
+# Usage: scripts/vcan/warm-numba-cache.sh CACHE_DIR   (RINS_PYTHON: the Python with the project; default python3)
 #
 # rins-fw compiles its numba kernels (cache=True) when it builds the emulator, before
 # it prints its "... SIGINT/SIGTERM stops" line. LLVM under QEMU's software emulation
@@ -24,7 +24,7 @@ export NUMBA_CACHE_DIR="$cache_dir" NUMBA_CPU_NAME=generic
 for fd_flag in "" --fd; do
     err="$(mktemp)"
     # shellcheck disable=SC2086
-    "$repo/.venv/bin/rins-fw" --interface virtual --channel vcan-numba-warm $fd_flag --speed max \
+    "${RINS_PYTHON:-python3}" -m firmware_sim.cli --interface virtual --channel vcan-numba-warm $fd_flag --speed max \
         --config "$here/loopback.toml" 2> "$err" > /dev/null &
     pid=$!
     for ((i = 0; i < ready_timeout_s * 10; i++)); do

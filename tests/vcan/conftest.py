@@ -20,6 +20,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,10 +69,15 @@ def host_socketcan_problem() -> str | None:
     return None
 
 
+#: The scripts run rins-fw and rins-host with the interpreter that runs the tests (the VM's
+#: root is this machine's, so the same path works inside it), never a path into .venv.
+SCRIPT_ENV = {**os.environ, "RINS_PYTHON": sys.executable}
+
+
 def _run_bounded(cmd: list, timeout_s: float, log_path: Path) -> int:
     """Run ``cmd`` in its own process group; kill the whole group on timeout or error."""
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO_ROOT,
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO_ROOT, env=SCRIPT_ENV,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
         try:
             return proc.wait(timeout=timeout_s)
@@ -105,14 +111,15 @@ def loopback_run(tmp_path_factory) -> LoopbackRun:
         pytest.skip(f"vcan VM setup failed: {reason}")
     setup_done = time.monotonic()
     numba_cache = Path(setup.stdout.strip().splitlines()[-1]).parent / "numba-cache"
-    warm = subprocess.run([SCRIPTS / "warm-numba-cache.sh", numba_cache], capture_output=True, text=True,
+    warm = subprocess.run([SCRIPTS / "warm-numba-cache.sh", numba_cache], capture_output=True, text=True, env=SCRIPT_ENV,
                           timeout=WARM_TIMEOUT_S, stdin=subprocess.DEVNULL)
     if warm.returncode != 0:
         pytest.fail(f"warming rins-fw's numba cache failed: {warm.stderr.strip()}", pytrace=False)
     shutil.copytree(numba_cache, out_dir / "numba-cache")
     warm_done = time.monotonic()
     status = _run_bounded([SCRIPTS / "run-vm.sh", "--timeout", str(VM_TIMEOUT_S), out_dir, "--",
-                           SCRIPTS / "loopback.sh"], VM_TIMEOUT_S + 60, out_dir / "run-vm.log")
+                           "env", f"RINS_PYTHON={sys.executable}", SCRIPTS / "loopback.sh"],
+                          VM_TIMEOUT_S + 60, out_dir / "run-vm.log")
     (out_dir / "durations.txt").write_text(
         f"setup.sh {setup_done - started:.1f} s, warm-numba-cache.sh {warm_done - setup_done:.1f} s, "
         f"VM {time.monotonic() - warm_done:.1f} s\n")

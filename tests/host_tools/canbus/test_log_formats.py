@@ -105,8 +105,7 @@ def test_record_rotate_then_decode_the_set_as_one_stream(emulator, tmp_path, cap
 
 
 def test_record_rotate_refuses_a_bare_number_and_a_format_python_can_does_not_rotate(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        main(["record", "-i", "virtual", "-c", "x", "-o", str(tmp_path / "a.log"), "--rotate", "10"])
+    assert main(["record", "-i", "virtual", "-c", "x", "-o", str(tmp_path / "a.log"), "--rotate", "10"]) == 2
     assert "give a unit" in capsys.readouterr().err
     if ".mf4" in READ_SUFFIXES:
         assert main(["record", "-i", "virtual", "-c", "x", "-o", str(tmp_path / "a.mf4"), "--rotate", "1MB"]) == 2

@@ -1,7 +1,5 @@
 """rins-host record on the virtual bus with the emulator in-process."""
 
-import pytest
-
 from host_tools.canbus.logs import read_log
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
@@ -26,9 +24,10 @@ def test_record_writes_every_device_frame_to_a_readable_log(emulator, tmp_path, 
 def test_record_refuses_an_unsupported_format_and_a_bad_interface(tmp_path, capsys):
     assert main(["record", "--interface", "virtual", "--channel", "x", "-o", str(tmp_path / "a.trc")]) == 2
     assert "unsupported log format '.trc'" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as refused:      # python-can's --interface takes only its interfaces
-        main(["record", "--interface", "nosuchbus", "--channel", "x", "-o", str(tmp_path / "a.asc")])
-    assert refused.value.code == 2 and "invalid choice: 'nosuchbus'" in capsys.readouterr().err
+    # python-can's --interface takes only its own interfaces: argparse's one-line error
+    assert main(["record", "--interface", "nosuchbus", "--channel", "x", "-o", str(tmp_path / "a.asc")]) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'nosuchbus'" in err and len(err.strip().splitlines()) == 1
     assert main(["record", "--interface", "remote", "--channel", "ws://127.0.0.1:9/", "-o",
                  str(tmp_path / "b.asc")]) == 1
     assert "cannot open the remote bus on channel 'ws://127.0.0.1:9/'" in capsys.readouterr().err

@@ -3,114 +3,43 @@ python-can-remote's server on 127.0.0.1 (a virtual bus behind it). Slow: each te
 starts three processes; every process is stopped by a fixture finalizer."""
 
 import signal
-import socket
 import subprocess
-import sys
 import textwrap
 import time
-from pathlib import Path
 
 import can
 import pytest
 
 from host_tools.canbus.logs import read_log
 from host_tools.contract.dbc import load_database
+from tests.helpers.processes import RINS_HOST, start_device, start_server, wait_line
 
 pytestmark = pytest.mark.slow
 
-BIN = Path(sys.executable).parent
 SPEED = 5.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-
-
-@pytest.fixture
-def processes():
-    """``start(argv, **popen)``: a subprocess, terminated (then killed) at teardown."""
-    started = []
-
-    def start(argv, **kw):
-        proc = subprocess.Popen(argv, **kw)
-        started.append(proc)
-        return proc
-
-    yield start
-    for proc in reversed(started):
-        _stop(proc)
-        for stream in (proc.stdout, proc.stderr):
-            if stream:
-                stream.close()
-
-
-def _start_server(processes):
-    """A python-can-remote server on 127.0.0.1 with a virtual bus behind it: (its ws:// URL, process)."""
-    port = _free_port()
-    proc = processes([sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
-                      "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            return f"ws://127.0.0.1:{port}/", proc
-        except OSError:
-            time.sleep(0.1)
-    pytest.fail(f"python-can-remote server did not listen on 127.0.0.1:{port} within 15 s")
-
-
-@pytest.fixture
-def remote_url(processes):
-    return _start_server(processes)[0]
 
 
 @pytest.fixture
 def device(processes, remote_url, tmp_path):
-    """rins-fw on the remote bus at SPEED x real time; its watchdog allows the 10 Hz
-    wall-clock heartbeat at that speed (see tests/helpers/emulator.py)."""
+    """rins-fw on the remote bus at SPEED x real time, with the default watchdog (1 s): it times
+    the host's silence on the wall clock too, so the 10 Hz heartbeat holds at any speed."""
     config = tmp_path / "fw.toml"
     config.write_text(textwrap.dedent("""
         [gimbal]
         rate_dps = 90.0
         dwell_s = 0.5
-        [watchdog]
-        heartbeat_timeout_s = 5.0
     """))
-    proc = processes([str(BIN / "rins-fw"), "--interface", "remote", "--channel", remote_url,
-                      "--config", str(config), "--speed", str(SPEED)],
-                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_device(processes, remote_url, "--config", str(config), speed=SPEED)
     return remote_url, proc
 
 
 def _host(processes, url, *args):
-    return processes([str(BIN / "rins-host"), *args[:1], "--interface", "remote", "--channel", url, *args[1:]],
+    return processes([*RINS_HOST, *args[:1], "--interface", "remote", "--channel", url, *args[1:]],
                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _wait_line(proc, text, timeout_s=30.0):
-    """Read proc's stdout until a line containing ``text`` (the pipe stays open)."""
-    deadline = time.monotonic() + timeout_s
-    seen = []
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen.append(line)
-        if text in line:
-            return seen
-    pytest.fail(f"no line with {text!r} from {proc.args[0]} within {timeout_s} s; got {seen!r}")
+    return wait_line(proc, text, timeout_s)
 
 
 def _last_state(log) -> str:
@@ -185,7 +114,7 @@ def test_inspect_live_across_processes(device, processes):
 
 
 def test_record_when_the_bus_goes_away_is_one_error_line_and_keeps_the_log(processes, tmp_path):
-    url, server = _start_server(processes)
+    url, server = start_server(processes)
     log = tmp_path / "gone.csv"
     rec = _host(processes, url, "record", "-o", str(log))
     _wait_line(rec, "recording to")

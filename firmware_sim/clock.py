@@ -59,11 +59,6 @@ class SimClock:
         self._wall0 = time.perf_counter()
         self._sim0 = sim_t0_s
 
-    @property
-    def started(self) -> bool:
-        """True once :meth:`start` anchored the schedule."""
-        return self._wall0 is not None
-
     def deadline(self, sim_t_s: float) -> float:
         """Wall time (perf_counter) at which simulation time ``sim_t_s`` is due."""
         return self._wall0 + (sim_t_s - self._sim0) / self.speed

@@ -201,7 +201,10 @@ class FirmwareNode:
         self._run_stop = stop_event
         self.clock.start(self.controller.now_s)
         while not stop_event.is_set():
-            self.controller.set_wall_time(time.perf_counter())   # frames received now are stamped now
+            # the watchdog's wall clock: when the node last read the bus. Heartbeats read now are
+            # stamped now, and silence is never judged past what the node has read (a node that
+            # stalls itself, on a loaded machine, does not blame the host for it)
+            self.controller.set_wall_time(time.perf_counter())
             self._receive()
             ticks = self.clock.ticks_due(self.controller.now_s, self._tick_s, MAX_CATCH_UP_TICKS)
             frames, t_end_s = self._plan_tick(ticks * self.samples_per_tick)
@@ -313,10 +316,10 @@ class FirmwareNode:
                 gimbal_at.append(len(periodic))
                 periodic.append([t_units, None])
                 continue
-            self._advance(self._seconds(t_units))
+            self.controller.advance(self._seconds(t_units))
             periodic.append([t_units, self._periodic_frame(name, t_units)])
         t_end_s = self._seconds(end_units)
-        self._advance(t_end_s)
+        self.controller.advance(t_end_s)
         if gimbal_at:
             times_s = np.array([self._seconds(periodic[i][0]) for i in gimbal_at])
             for i, frame in zip(gimbal_at, self._gimbal_frames(times_s)):
@@ -335,14 +338,6 @@ class FirmwareNode:
             frames.extend(sample_frames)
         frames.extend(msg for _, msg in periodic[p:])
         return frames, t_end_s
-
-    def _advance(self, t_s: float) -> None:
-        """Advance the controller to ``t_s`` with the wall time at which ``t_s`` happens: its
-        deadline on a paced schedule (now, if the node is behind it), now when unpaced."""
-        wall_s = time.perf_counter()
-        if self.clock.speed is not None and self.clock.started:
-            wall_s = max(wall_s, self.clock.deadline(t_s))
-        self.controller.advance(t_s, wall_s)
 
     def _seconds(self, units: int) -> float:
         return units / (_UNITS_PER_SAMPLE * self.rate_hz)

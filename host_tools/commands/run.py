@@ -32,9 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "emulator running faster than real time; default: until Ctrl-C")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="log of every frame (.asc .blf .log .csv, .mf4 with the extra)")
-    parser.add_argument("--timeout", type=float, default=IDENTITY_TIMEOUT_S, metavar="S",
-                        help=f"wait at most S s for the Identity frame, each CommandAck and each state "
-                             f"(default {IDENTITY_TIMEOUT_S})")
+    parser.add_argument("--timeout", type=duration_arg("--timeout"), default=IDENTITY_TIMEOUT_S, metavar="D",
+                        help=f"wait at most D of WALL time for the Identity frame, each CommandAck and each "
+                             f"state (a bare number is seconds; default {IDENTITY_TIMEOUT_S:g} s)")
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the host's DBC (default: %(default)s)")
     parser.epilog = (
         "The device's Identity is checked against the DBC's VERSION before anything moves.\n"

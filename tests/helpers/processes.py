@@ -16,7 +16,7 @@ import pytest
 
 RINS_FW = [sys.executable, "-m", "firmware_sim.cli"]
 RINS_HOST = [sys.executable, "-m", "host_tools.cli"]
-SERVER_START_S = 15.0
+SERVER_START_S = 60.0       # a loaded CI machine starts python slowly
 
 
 def free_port() -> int:

@@ -110,7 +110,7 @@ def test_monitor_in_a_terminal_shows_a_running_device_then_the_report(device, pr
     session = f"rins-monitor-{os.getpid()}"
     command = " ".join([*RINS_HOST, "monitor", "-i", "remote", "-c", url, "--window", "2s"])
     env = f"PYTHONPATH={os.environ.get('PYTHONPATH', '')} "
-    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "118", "-y", "40", env + command], check=True)
+    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "150", "-y", "45", env + command], check=True)
     subprocess.run(["tmux", "set-option", "-t", session, "remain-on-exit", "on"], check=True)
     try:
         screen = ""

@@ -95,6 +95,16 @@ def bus_from_environment(args: argparse.Namespace) -> bool:
     return _env_opted_in(args) and bool(can.util.load_environment_config().get("interface"))
 
 
+def live_bus_wanted(args: argparse.Namespace, source: str | None, what: str) -> bool:
+    """For a command that reads a bus or a ``source`` (a log): True for the bus. Either one must
+    be given, not both (UsageError naming ``what``); an opted-in environment counts only alone."""
+    live = bus_requested(args) or (source is None and bus_from_environment(args))
+    if live == (source is not None):
+        raise UsageError(f"give either {what} or a bus (-i IFACE -c CH), not both" if live
+                         else f"give {what}, or a bus (-i IFACE -c CH)")
+    return live
+
+
 def _file_settings(spec: str) -> dict:
     """{option: value} of ``FILE[:SECTION]`` ([default], then [SECTION] over it)."""
     path, section = spec, None

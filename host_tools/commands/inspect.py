@@ -13,17 +13,16 @@ from host_tools.canbus.buses import (
     BUS_EXAMPLES,
     add_bus_arguments,
     bus_bitrates,
-    bus_from_environment,
     bus_name,
-    bus_requested,
     close_bus,
+    live_bus_wanted,
     open_bus,
     stop_on_signals,
 )
 from host_tools.canbus.logs import LogReadError, read_log
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.durations import duration_arg
-from host_tools.exceptions import CommandError, UsageError
+from host_tools.exceptions import CommandError
 from host_tools.traffic.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
 from host_tools.traffic.inspect import TrafficStats, format_report
 
@@ -89,10 +88,7 @@ def _inspect_live(args, stats: TrafficStats) -> bool:
 
 
 def run(args) -> int:
-    live = bus_requested(args) or (args.log is None and bus_from_environment(args))
-    if live == (args.log is not None):
-        raise UsageError("give either a LOG file or a bus (--interface IFACE --channel CH), not both"
-                         if live else "give a LOG file, or a bus to inspect live (--interface IFACE --channel CH)")
+    live = live_bus_wanted(args, args.log, "a LOG file")
     db = load_user_database(args.dbc)
     bitrate, data_bitrate = bus_bitrates(args)
     stats = TrafficStats(db, bitrate=bitrate or DEFAULT_BITRATE, data_bitrate=data_bitrate or DEFAULT_DATA_BITRATE)

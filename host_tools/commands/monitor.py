@@ -10,14 +10,14 @@ from pathlib import Path
 
 import can
 
+from host_tools.arguments import number
 from host_tools.canbus.buses import (
     BUS_EXAMPLES,
     add_bus_arguments,
     bus_bitrates,
-    bus_from_environment,
     bus_name,
-    bus_requested,
     close_bus,
+    live_bus_wanted,
     open_bus,
     stop_on_signals,
 )
@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     parser.add_argument("--replay", type=Path, metavar="LOG",
                         help="replay a log (any format decode reads) instead of listening to a bus")
-    parser.add_argument("--speed", default="1", metavar="X|max",
+    parser.add_argument("--speed", type=_speed, default=1.0, metavar="X|max",
                         help="with --replay: X times the log's own pace (default 1), or max")
     parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
                         help="stop after D of WALL time (90s, 10m, 1.5h; default: until Ctrl-C, "
@@ -80,23 +80,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _speed(text: str) -> float | None:
-    if text == "max":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (value > 0 and value != float("inf")):
-        raise UsageError(f"--speed {text!r}: a number > 0 or 'max'")
-    return value
+    """--speed: 'max' (None) or a finite number > 0 (the arguments layer's check)."""
+    return None if text == "max" else number(float, 0, low_open=True)(text)
 
 
 def run(args) -> int:
-    live = bus_requested(args) or (args.replay is None and bus_from_environment(args))
-    if live == (args.replay is not None):
-        raise UsageError("give either --replay LOG or a bus (--interface IFACE --channel CH), not both"
-                         if live else "give a bus (--interface IFACE --channel CH) or --replay LOG")
-    speed = _speed(args.speed)
+    live_bus_wanted(args, args.replay, "--replay LOG")
     db = load_user_database(args.dbc)
     site = load_error_config(args.errors).site if args.errors else None
     if args.replay is not None and not args.replay.is_file():
@@ -116,7 +105,7 @@ def run(args) -> int:
         with stop_on_signals():          # from here on, Ctrl-C or SIGTERM ends with the report
             try:
                 if args.replay is not None:
-                    replayer = _Replay(args.replay, monitor, speed, replay_stop, replay_done)
+                    replayer = _Replay(args.replay, monitor, args.speed, replay_stop, replay_done)
                     replayer.start()
                 else:
                     bus = open_bus(args)

@@ -87,6 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=_speed, default=1.0, metavar="FACTOR|max", help="simulation speed (default 1)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the random sensor errors (default 0)")
     p.add_argument("--dbc", metavar="PATH", default=str(DEFAULT_DBC_PATH), help="the DBC contract")
+    p.add_argument("--truth-out", metavar="FILE.npz",
+                   help="on stop, write the true trajectory (the host's `nav --truth` format) to FILE.npz")
+    p.add_argument("--truth-interval", type=float, default=1.0, metavar="S",
+                   help="row spacing of --truth-out, s, a whole number of IMU samples (default 1)")
     p.add_argument("--version", action="version", version="rins-fw " + ".".join(map(str, FIRMWARE_VERSION)))
     return p
 
@@ -134,6 +138,8 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         except Exception as exc:  # cantools raises many kinds for a bad file
             raise UsageError(f"--dbc {args.dbc}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
         kwargs = bus_kwargs(args, fd)
+        if args.truth_out is not None:
+            check_truth_out(args.truth_out, args.truth_interval, config.imu.rate_hz)
     except (ConfigError, UsageError) as exc:
         print(f"rins-fw: error: {exc}", file=sys.stderr)
         return 2
@@ -146,7 +152,8 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         print(f"rins-fw: error: cannot open the bus {kwargs}: {exc}", file=sys.stderr)
         return 1
     try:
-        node = FirmwareNode(bus, config, fd=fd, speed=args.speed, seed=args.seed, dbc_path=args.dbc)
+        node = FirmwareNode(bus, config, fd=fd, speed=args.speed, seed=args.seed, dbc_path=args.dbc,
+                            truth_interval_s=None if args.truth_out is None else args.truth_interval)
         gc.freeze()          # the imports' objects are permanent: no full collection walks them mid-run
         speed = "max" if args.speed is None else f"{args.speed:g}x"
         print(f"rins-fw {'.'.join(map(str, FIRMWARE_VERSION))}: {kwargs.get('interface')} "
@@ -157,7 +164,25 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
     finally:
         bus.shutdown()
     print(f"rins-fw: stopped at sim time {node.stats.sim_time_s:.3f} s", file=sys.stderr)
+    if node.truth is not None:
+        try:
+            node.truth.write(args.truth_out)
+        except OSError as exc:
+            print(f"rins-fw: error: --truth-out {args.truth_out}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+        print(f"rins-fw: wrote the truth to {args.truth_out}", file=sys.stderr)
     return 0
+
+
+def check_truth_out(path: str, interval_s: float, rate_hz: int) -> None:
+    """--truth-out must be a .npz in an existing directory; the interval a whole number of samples."""
+    if not path.endswith(".npz"):
+        raise UsageError(f"--truth-out {path}: must end in .npz")
+    if not os.path.isdir(os.path.dirname(path) or "."):
+        raise UsageError(f"--truth-out {path}: no such directory")
+    every = interval_s * rate_hz
+    if not (math.isfinite(every) and interval_s > 0 and round(every) >= 1 and abs(every - round(every)) < 1e-9):
+        raise UsageError(f"--truth-interval {interval_s:g}: must be a whole number of IMU samples (1/{rate_hz} s)")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -41,6 +41,7 @@ from . import FIRMWARE_VERSION
 from .clock import SimClock, samples_per_tick
 from .config import FirmwareConfig
 from .imu import ImuSimulator
+from .vehicle import TruthRecorder
 from .protocol import (
     DEFAULT_DBC_PATH,
     ClassicImuEncoder,
@@ -100,9 +101,11 @@ class NodeStats:
 class _ImuStream:
     """IMU samples of a tick as frames: simulator, quantisers with carry, block encoder."""
 
-    def __init__(self, db, config: FirmwareConfig, fd: bool, seed: int) -> None:
+    def __init__(self, db, config: FirmwareConfig, fd: bool, seed: int, truth_interval_s: float | None) -> None:
         self.fd = fd
         self.simulator = ImuSimulator(config, seed=seed)
+        self.truth = (None if truth_interval_s is None else
+                      TruthRecorder(self.simulator.vehicle, config.imu.rate_hz, truth_interval_s))
         if fd:
             self.encoder = FdImuEncoder(db)
             gyro_bits = accel_bits = 32
@@ -115,6 +118,8 @@ class _ImuStream:
     def frames(self, trajectory, first_sample: int, n_samples: int) -> tuple[list[list[can.Message]], bool]:
         """``result[i]`` = the frames of sample first+i; and whether any value saturated."""
         block = self.simulator.generate(trajectory, first_sample, n_samples)
+        if self.truth is not None:
+            self.truth.record(block.sample_counter)
         dtheta, gyro_sat = self.gyro_q.quantize(block.dtheta_rad)
         dvel, accel_sat = self.accel_q.quantize(block.dvel_mps)
         raw = ImuRaw(block.sample_counter, dtheta, dvel, gyro_sat, accel_sat, block.outer_deg, block.inner_deg)
@@ -148,11 +153,14 @@ class FirmwareNode:
         Simulation time spent in BOOT at start and after RESET.
     dbc_path : path
         The contract (default ``dbc/rins_gimbal.dbc``).
+    truth_interval_s : float or None
+        Record the true trajectory every this many seconds (:attr:`truth`,
+        ``vehicle.TruthRecorder``); None records none.
     """
 
     def __init__(self, bus: can.BusABC, config: FirmwareConfig, *, fd: bool | None = None,
                  speed: float | None = 1.0, seed: int = 0, boot_time_s: float = 0.5,
-                 dbc_path: str | Path = DEFAULT_DBC_PATH) -> None:
+                 dbc_path: str | Path = DEFAULT_DBC_PATH, truth_interval_s: float | None = None) -> None:
         self.bus = bus
         self.config = config
         self.fd = (config.imu.format == "fd") if fd is None else bool(fd)
@@ -163,7 +171,8 @@ class FirmwareNode:
         self.samples_per_tick = samples_per_tick(self.rate_hz, speed)
         self._tick_s = self.samples_per_tick / self.rate_hz
         self.controller = GimbalController(config.gimbal, config.watchdog, boot_time_s=boot_time_s)
-        self._imu = _ImuStream(self.db, config, self.fd, seed)
+        self._imu = _ImuStream(self.db, config, self.fd, seed, truth_interval_s)
+        self.truth = self._imu.truth
         self._encoder = DeviceFrameEncoder(self.db)
         self._receiver = HostFrameReceiver(self.db)
         self._periodic = [(name, self.db.get_message_by_name(name).cycle_time * self.rate_hz)

@@ -26,6 +26,7 @@ navigation frame, velocity and its rate of change) is one numba function,
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -412,3 +413,49 @@ def _positions_from_checkpoints(t, k, cp, spacing, height0, sinus, leg_t0, leg_c
                                 leg_course0, leg_speed0, leg_rate, leg_accel)
         lat_out[i] = p[0]
         lon_out[i] = p[1]
+
+
+class TruthRecorder:
+    """The true trajectory at whole multiples of ``interval_s`` (and t = 0), as the host's ``--truth``.
+
+    The node hands it every IMU block's sample counters; a sample whose time
+    ``(k + 1) / rate`` is a multiple of the interval adds a row. :meth:`write` saves the
+    npz of ``host_tools.nav.strapdown.TRUTH_KEYS`` (through a temporary name).
+
+    Parameters
+    ----------
+    motion : VehicleMotion
+    rate_hz : int
+        IMU output rate; ``interval_s * rate_hz`` must be a whole number of samples.
+    interval_s : float
+        Row spacing, s. The host's navigation outputs at whole multiples of its
+        ``--interval``, so any multiple of this interval hits a row exactly.
+    """
+
+    def __init__(self, motion: VehicleMotion, rate_hz: int, interval_s: float = 1.0):
+        every = interval_s * rate_hz
+        if not (interval_s > 0 and math.isfinite(every) and abs(every - round(every)) < 1e-9 and round(every) >= 1):
+            raise ConfigError(f"truth interval {interval_s!r} s: must be a whole number of IMU samples "
+                              f"(1 / {rate_hz} s)")
+        self.motion = motion
+        self.rate_hz = rate_hz
+        self.every = int(round(every))
+        self._times: list[np.ndarray] = [np.zeros(1)]
+
+    def record(self, sample_counter: np.ndarray) -> None:
+        """Keep the times of the samples whose end is a multiple of the interval."""
+        k = np.asarray(sample_counter)
+        keep = (k + 1) % self.every == 0
+        if keep.any():
+            self._times.append((k[keep] + 1.0) / self.rate_hz)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The truth rows recorded so far (``host_tools.nav.strapdown.TRUTH_KEYS``)."""
+        return self.motion.truth(np.concatenate(self._times))
+
+    def write(self, path) -> None:
+        """Save :meth:`arrays` as an npz at ``path`` (temporary name, then renamed)."""
+        path = os.fspath(path)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, **self.arrays())
+        os.replace(tmp, path)

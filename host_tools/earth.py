@@ -114,6 +114,15 @@ def dcm_body_to_nav(heading_deg, pitch_deg, roll_deg) -> np.ndarray:
     return rotation_z(-h) @ rotation_x(p) @ rotation_y(r)
 
 
+def hpr_from_dcm_deg(C_b_n) -> np.ndarray:
+    """(heading, pitch, roll) in deg of C_b^n = Rz(-heading) Rx(pitch) Ry(roll) (inverse of
+    :func:`dcm_body_to_nav`; heading in [-180, 180), pitch in [-90, 90]); vectorised (..., 3)."""
+    from scipy.spatial.transform import Rotation
+    C = np.asarray(C_b_n, dtype=float)
+    zxy = Rotation.from_matrix(C.reshape(-1, 3, 3)).as_euler("ZXY", degrees=True)
+    return np.stack([-zxy[:, 0], zxy[:, 1], zxy[:, 2]], -1).reshape(C.shape[:-2] + (3,))
+
+
 def dcm_platform_to_body(outer_rad, inner_rad) -> np.ndarray:
     """C_p^b = Rz(alpha) Rx(beta), the gimbal geometry (``rins-model.md`` section 3); vectorised."""
     return rotation_z(outer_rad) @ rotation_x(inner_rad)

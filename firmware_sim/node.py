@@ -41,7 +41,6 @@ from . import FIRMWARE_VERSION
 from .clock import SimClock, samples_per_tick
 from .config import FirmwareConfig
 from .imu import ImuSimulator
-from .vehicle import TruthRecorder
 from .protocol import (
     DEFAULT_DBC_PATH,
     ClassicImuEncoder,
@@ -58,6 +57,7 @@ from .protocol import (
 from .quantize import IncrementQuantizer
 from .sequences import BUILTIN_SEQUENCES
 from .states import Ack, GimbalController
+from .vehicle import TruthRecorder
 
 SEND_ATTEMPTS = 50
 SEND_TIMEOUT_S = 0.002

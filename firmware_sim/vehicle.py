@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -150,6 +151,23 @@ def vehicle_config_from_dict(data: Any) -> VehicleConfig:
                          speed_mps=_number(f"[vehicle] speed_mps = {data.get('speed_mps')!r}",
                                            data.get("speed_mps", 0.0)),
                          legs=tuple(legs), repeat_legs=repeat, **sinusoids)
+
+
+def load_vehicle_config(path) -> VehicleConfig:
+    """The ``[vehicle]`` table of the TOML at ``path`` (``--vehicle FILE``; other tables ignored,
+    a file without one is the static vehicle). Raises ConfigError, one line."""
+    where = os.fspath(path)
+    try:
+        with open(where, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    try:
+        return vehicle_config_from_dict(data.get("vehicle", {}))
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def _check_vehicle(v: VehicleConfig) -> None:

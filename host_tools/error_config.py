@@ -1,7 +1,8 @@
 """The host's reader of ``--errors FILE``: the emulator's TOML (``docs/config.md``).
 
 Only the ``[site]``, ``[gimbal]`` and ``[errors.gyro]`` / ``[errors.accel]`` tables
-are used; ``[imu]`` and ``[watchdog]`` are accepted and ignored. An unknown table or
+are used; ``[imu]``, ``[watchdog]`` and ``[vehicle]`` are accepted and ignored (the
+navigation takes a moving vehicle from ``--truth``). An unknown table or
 key, a wrong type or length, or a non-finite value is a :class:`UsageError` with one
 line naming the key, so a typo never silently leaves an error term at zero.
 
@@ -38,7 +39,7 @@ _SCHEMA: dict[str, dict[str, int]] = {
     "errors.accel": {"bias_ug": 3, "scale_factor_ppm": 3, "misalignment_arcsec": 6,
                      "vrw_ug_rthz": 3, "bias_instability_ug": 3, "bias_instability_tau_s": 0},
 }
-_IGNORED_TABLES = ("imu", "watchdog")
+_IGNORED_TABLES = ("imu", "watchdog", "vehicle")
 _INFINITE_OK = ("outer_travel_limit_deg", "inner_travel_limit_deg")
 
 

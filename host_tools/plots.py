@@ -19,25 +19,36 @@ from host_tools.exceptions import CommandError  # noqa: E402
 
 
 def navigation_errors_figure(results, title: str = "Navigation errors"):
-    """A 4-panel figure of the errors of each result, time in hours."""
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    """The errors of each result over the time since its navigation started (h).
+
+    Panels: horizontal position error (m, nmi on the right); east and north position
+    error; east and north velocity error; tilt (phi E, N); heading error (arcsec).
+    """
+    fig, axes = plt.subplots(6, 1, figsize=(9, 14), sharex=True)
     for r in results:
-        t_h = r.time_s / 3600.0
-        axes[0].plot(t_h, r.horizontal_m, label=r.model)
-        axes[1].plot(t_h, np.hypot(r.dvel_mps[:, 0], r.dvel_mps[:, 1]), label=r.model)
-        axes[2].plot(t_h, np.degrees(r.phi_rad[:, 0]) * 3600, label=f"{r.model} E")
-        axes[2].plot(t_h, np.degrees(r.phi_rad[:, 1]) * 3600, "--", label=f"{r.model} N")
-        axes[3].plot(t_h, r.heading_error_deg * 3600, label=r.model)
+        t_h = r.elapsed_s / 3600.0
+        line = axes[0].plot(t_h, r.horizontal_m, label=r.model)[0]
+        colour = line.get_color()
+        axes[1].plot(t_h, r.dpos_m[:, 0], color=colour, label=f"{r.model} E")
+        axes[1].plot(t_h, r.dpos_m[:, 1], "--", color=colour, label=f"{r.model} N")
+        axes[2].plot(t_h, r.dvel_mps[:, 0], color=colour, label=f"{r.model} E")
+        axes[2].plot(t_h, r.dvel_mps[:, 1], "--", color=colour, label=f"{r.model} N")
+        axes[3].plot(t_h, np.degrees(r.phi_rad[:, 0]) * 3600, color=colour, label=f"{r.model} E")
+        axes[3].plot(t_h, np.degrees(r.phi_rad[:, 1]) * 3600, "--", color=colour, label=f"{r.model} N")
+        axes[4].plot(t_h, r.heading_error_deg * 3600, color=colour, label=r.model)
+        axes[5].plot(t_h, np.hypot(r.dvel_mps[:, 0], r.dvel_mps[:, 1]), color=colour, label=r.model)
     axes[0].set_ylabel("horizontal position\nerror, m")
     secondary = axes[0].secondary_yaxis("right", functions=(lambda m: m / NMI_M, lambda n: n * NMI_M))
     secondary.set_ylabel("nmi")
-    axes[1].set_ylabel("horizontal velocity\nerror, m/s")
-    axes[2].set_ylabel("tilt error, arcsec")
-    axes[3].set_ylabel("heading error, arcsec")
-    axes[3].set_xlabel("time, h")
+    axes[1].set_ylabel("position error\nE (solid), N (dashed), m")
+    axes[2].set_ylabel("velocity error\nE (solid), N (dashed), m/s")
+    axes[3].set_ylabel("tilt error\nE (solid), N (dashed), arcsec")
+    axes[4].set_ylabel("heading error, arcsec")
+    axes[5].set_ylabel("horizontal velocity\nerror, m/s")
+    axes[5].set_xlabel("time since navigation start, h")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
+        ax.legend(loc="best", fontsize="x-small", ncol=2)
     fig.suptitle(title)
     fig.tight_layout()
     return fig
@@ -80,12 +91,12 @@ def attitude_errors_figure(results, title: str = "Attitude error"):
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for r in results:
         for k, ax in enumerate(axes):
-            ax.plot(r.time_s / 3600.0, np.degrees(r.phi_rad[:, k]) * 3600.0, label=r.model)
+            ax.plot(r.elapsed_s / 3600.0, np.degrees(r.phi_rad[:, k]) * 3600.0, label=r.model)
     for ax, name in zip(axes, ("phi_E (tilt)", "phi_N (tilt)", "phi_U (heading)")):
         ax.set_ylabel(f"{name},\narcsec")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
-    axes[-1].set_xlabel("time, h")
+    axes[-1].set_xlabel("time since navigation start, h")
     fig.suptitle(title)
     fig.tight_layout()
     return fig
@@ -95,13 +106,45 @@ def horizontal_error_figure(results, title: str = "Horizontal position error"):
     """Horizontal position error (m, and nmi on the right) over time (h)."""
     fig, ax = plt.subplots(figsize=(9, 4))
     for r in results:
-        ax.plot(r.time_s / 3600.0, r.horizontal_m, label=r.model)
-    ax.set_xlabel("time, h")
+        ax.plot(r.elapsed_s / 3600.0, r.horizontal_m, label=r.model)
+    ax.set_xlabel("time since navigation start, h")
     ax.set_ylabel("horizontal position error, m")
     secondary = ax.secondary_yaxis("right", functions=(lambda m: m / NMI_M, lambda n: n * NMI_M))
     secondary.set_ylabel("nmi")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
     ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+#: DeviceStatus.State values (the DBC's VAL_ table), for the state panel.
+DEVICE_STATES = ("BOOT", "IDLE", "RUNNING", "STOPPING", "HOMING", "FAULT")
+
+
+def raw_imu_figure(time_s, gyro_dph, accel_ug, outer_deg, inner_deg, angle_time_s, state, title: str = "Raw IMU"):
+    """Gyro residual (deg/h), accelerometer residual (ug), encoder angles (deg) and the device
+    state over device time (s). ``state``: (time_s, codes) or None."""
+    fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
+    for i, axis in enumerate("xyz"):
+        axes[0].plot(time_s, gyro_dph[:, i], label=f"gyro {axis}")
+        axes[1].plot(time_s, accel_ug[:, i], label=f"accel {axis}")
+    axes[0].set_ylabel("gyro - gimbal rate\n- earth rate, deg/h")
+    axes[1].set_ylabel("accel - gravity, ug")
+    axes[2].plot(angle_time_s, outer_deg, label="outer alpha")
+    axes[2].plot(angle_time_s, inner_deg, label="inner beta")
+    axes[2].set_ylabel("encoder angle, deg")
+    if state is not None:
+        axes[3].step(state[0], state[1], where="post", label="DeviceStatus.State")
+        axes[3].set_yticks(range(len(DEVICE_STATES)), DEVICE_STATES)
+    else:
+        axes[3].text(0.5, 0.5, "no DeviceStatus in the input", ha="center", transform=axes[3].transAxes)
+    axes[3].set_ylabel("device state")
+    axes[3].set_xlabel("device time, s")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small")
+    fig.suptitle(title)
     fig.tight_layout()
     return fig

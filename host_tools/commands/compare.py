@@ -4,22 +4,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config
+from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
+from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.exceptions import UsageError
+from host_tools.nav.align import parse_window
+from host_tools.nav.report import error_at, error_table_lines, table_marks_h
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "compare"
 HELP = "run the emulator fixed and with each sequence on the same errors; table of position errors"
-
-MARKS_H = (1.0, 8.0, 24.0, 72.0)
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--errors", required=True, metavar="FILE",
@@ -37,11 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="logs, decoded data and the table go here (default %(default)s)")
     parser.add_argument("--plot", metavar="PNG", help="plot the errors of every run")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
+    add_vehicle_and_align_arguments(parser)
     parser.epilog = """\
 Every run goes the product's whole way: the emulator in-process on a virtual bus,
 faster than real time, driven by the host's device client (identity, upload, START,
 heartbeat), recorded to a BLF log, decoded, and navigated by the strapdown model
-against the site's truth (perfect initial alignment, vertical channel held). Runs
+against the truth the emulator recorded (perfect initial alignment unless --align S;
+vertical channel held). Runs
 use the same seed and errors; at most two run at a time (one per core).
 Horizontal position error at 1 h, 8 h, 24 h and 72 h, as far as the duration reaches.
 
@@ -68,16 +67,19 @@ def run(args) -> int:
         resolve_sequence(text, db)          # malformed or infeasible: refused before anything runs
     cases = [Case("SINS (fixed at A)", None, "sins")] + [
         Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
-    if args.imu_rate is not None:
-        load_emulator_config(args.errors, rate_hz=args.imu_rate)      # a bad rate: one line, before anything runs
+    config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
+    config = with_vehicle(config, args.vehicle)     # a bad rate or vehicle: one line, before anything runs
+    align_s = parse_window(args.align)
     results = run_cases(cases, args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                        imu_rate_hz=args.imu_rate)
-    marks = [h for h in MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
+                        imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
+                        align_method=args.align_method)
+    marks = table_marks_h(duration_s)
     rows = [{
         "run": r.case.label,
         "executed": r.executed_period() or "-",
         "horizontal_error_m": {f"{h:g}h": error_at(r.nav, h) for h in marks},
         "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
+        "alignment": alignment_summary(r),
         "imu_gaps": r.imu_gaps,
         "frames": r.frames,
         "wall_s": r.wall_s,
@@ -86,7 +88,7 @@ def run(args) -> int:
         print(json.dumps({"duration_s": duration_s, "errors": args.errors, "seed": args.seed,
                           "format": "fd" if args.fd else "classic", "runs": rows}, indent=2))
     else:
-        print("\n".join(table_lines(rows, marks, duration_s, args)))
+        print("\n".join(table_lines(results, rows, marks, duration_s, args, config.vehicle.moving)))
     if args.plot:
         from host_tools.plots import navigation_errors_figure, save_figure
         save_figure(navigation_errors_figure([r.nav for r in results],
@@ -96,22 +98,18 @@ def run(args) -> int:
     return 0
 
 
-def table_lines(rows: list[dict], marks: list[float], duration_s: float, args) -> list[str]:
-    """The Markdown table: horizontal position error in nmi (m) per run and mark."""
-    def cell(m: float) -> str:
-        return "-" if math.isnan(m) else f"{m / NMI_M:.3f} nmi ({m:,.0f} m)"
-
-    lines = [f"horizontal position error, strapdown, {args.errors}, {format_duration(duration_s)}, "
-             f"{'CAN FD' if args.fd else 'classic CAN'}, seed {args.seed}", ""]
-    header = ["run"] + [f"{h:g} h" for h in marks] + ["max", "IMU gaps"]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "---|" * len(header))
-    for row in rows:
-        cells = [row["run"]] + [cell(v) for v in row["horizontal_error_m"].values()]
-        cells += [cell(row["max_horizontal_error_m"]), str(row["imu_gaps"])]
-        lines.append("| " + " | ".join(cells) + " |")
+def table_lines(results, rows: list[dict], marks: list[float], duration_s: float, args, moving: bool) -> list[str]:
+    """The Markdown table (``nav.report.error_table_lines``) and a line per run."""
+    align = "perfect alignment" if args.align == "none" else f"{args.align_method} alignment over {args.align} s"
+    title = (f"horizontal position error, strapdown, {args.errors}, {format_duration(duration_s)}, "
+             f"{'CAN FD' if args.fd else 'classic CAN'}, seed {args.seed}, "
+             f"{'moving vehicle' if moving else 'static vehicle'}, {align}")
+    lines = error_table_lines([(r.case.label, r.nav, r.imu_gaps) for r in results], marks, title)
     lines.append("")
     for row in rows:
         lines.append(f"{row['run']}: executed {row['executed']}; {row['frames']} frames; "
-                     f"{row['wall_s']:.0f} s of wall time")
+                     f"{row['wall_s']:.0f} s of wall time"
+                     + (f"; alignment error roll {row['alignment']['error_arcsec']['roll']:.1f}, "
+                        f"pitch {row['alignment']['error_arcsec']['pitch']:.1f}, heading "
+                        f"{row['alignment']['error_arcsec']['heading']:.1f} arcsec" if row["alignment"] else ""))
     return lines

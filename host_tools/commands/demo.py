@@ -20,9 +20,11 @@ import numpy as np
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config
+from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
+from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.exceptions import UsageError
+from host_tools.nav.align import parse_window
+from host_tools.nav.report import error_at
 from host_tools.sequences.conditions import validate_text
 from host_tools.sequences.motions import resolve_sequence
 
@@ -51,6 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
     parser.add_argument("--out", type=Path, default=Path("demo-out"), metavar="DIR",
                         help="everything is written here (default %(default)s)")
+    add_vehicle_and_align_arguments(parser)
     parser.epilog = """\
 writes to DIR: rins.blf and sins.blf (every CAN frame), rins.npz and sins.npz (decoded),
 gimbal_angles.png, attitude_error.png, position_error.png, summary.md, summary.json.
@@ -66,7 +69,8 @@ def run(args) -> int:
     duration_s = parse_duration_s(args.duration)
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
-    config = load_emulator_config(args.errors, rate_hz=args.imu_rate)
+    config = with_vehicle(load_emulator_config(args.errors, rate_hz=args.imu_rate), args.vehicle)
+    align_s = parse_window(args.align)
     resolve_sequence(args.sequence, load_database())      # refused before anything runs
     started = time.monotonic()
     print(f"demo: {args.sequence} against a fixed IMU, {format_duration(duration_s)} simulated, "
@@ -75,7 +79,8 @@ def run(args) -> int:
     rins, sins = run_cases([Case(f"RINS {args.sequence}", args.sequence, "rins"),
                             Case("SINS (fixed at A)", None, "sins")],
                            args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                           imu_rate_hz=args.imu_rate)
+                           imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
+                           align_method=args.align_method)
     summary = _summary(args, duration_s, config, rins, sins, time.monotonic() - started)
     figures = _figures(args.out, rins, sins)
     summary["files"] = sorted(p.name for p in args.out.iterdir() if p.is_file()
@@ -110,6 +115,7 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
             "max_heading_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, 2]).max()) * 3600),
             "imu_gaps": r.imu_gaps, "frames": r.frames, "wall_s": r.wall_s,
             "notes": r.nav.notes,
+            "alignment": alignment_summary(r),
         }
     ratio = nav["rins"]["max_horizontal_error_m"] / nav["sins"]["max_horizontal_error_m"]
     return {
@@ -123,6 +129,9 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
         "duration_s": duration_s,
         "imu": {"format": "fd" if args.fd else "classic", "rate_hz": config.imu.rate_hz},
         "errors_file": str(args.errors),
+        "vehicle": "moving ([vehicle] profile)" if config.vehicle.moving else "static",
+        "alignment_used": ("perfect (the true attitude, --align none)" if rins.alignment is None else
+                           rins.alignment.describe()),
         "seed": args.seed,
         "navigation": nav,
         "rins_to_sins_max_error_ratio": ratio,
@@ -154,6 +163,11 @@ def _m(value: float) -> str:
     return "-" if math.isnan(value) else f"{value:,.1f} m ({value / NMI_M:.3f} nmi)"
 
 
+def _arcsec3(report: dict) -> str:
+    e = report["error_arcsec"]
+    return f"{e['roll']:.1f}, {e['pitch']:.1f}, {e['heading']:.1f} arcsec"
+
+
 def _markdown(s: dict) -> str:
     c, sins, rins = s["conditions"], s["navigation"]["sins"], s["navigation"]["rins"]
     yes = {True: "met", False: "NOT met"}
@@ -162,6 +176,7 @@ def _markdown(s: dict) -> str:
         f"- emulated: {format_duration(s['duration_s'])} of device time, {s['imu']['format']} CAN, "
         f"IMU at {s['imu']['rate_hz']} Hz, errors `{s['errors_file']}`, seed {s['seed']}; "
         f"whole demo {s['wall_s']:.0f} s of wall time",
+        f"- vehicle: {s['vehicle']}; alignment: {s['alignment_used']}",
         f"- sequence requested: `{s['sequence_requested']}`",
         f"- sequence executed (first period, from DeviceStatus): `{s['sequence_executed']}` "
         f"({s['motions_reported']} motions reported in all; measured rate {s['measured_rate_dps']:.2f} deg/s, "
@@ -177,6 +192,8 @@ def _markdown(s: dict) -> str:
         f"| max tilt error | {sins['max_tilt_error_arcsec']:.2f} arcsec | {rins['max_tilt_error_arcsec']:.2f} arcsec |",
         f"| max heading error | {sins['max_heading_error_arcsec']:.2f} arcsec | {rins['max_heading_error_arcsec']:.2f} arcsec |",
         f"| IMU gaps in the log | {sins['imu_gaps']} | {rins['imu_gaps']} |",
+        *([f"| alignment error roll, pitch, heading | {_arcsec3(sins['alignment'])} | {_arcsec3(rins['alignment'])} |"]
+          if rins["alignment"] else []),
         "",
         f"RINS max horizontal error = {s['rins_to_sins_max_error_ratio']:.3f} x SINS's, on the same errors and seed.",
         "",

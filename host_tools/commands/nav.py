@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
+
+import numpy as np
 
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav import MODELS
+from host_tools.nav.align import METHODS, align, alignment_report, parse_window, report_lines
 from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, load_stream
 from host_tools.nav.navigate import navigate
-from host_tools.nav.report import check_output_path, summary_text, write_results
+from host_tools.nav.report import check_output_path, error_table_lines, summary_text, table_marks_h, write_results
 from host_tools.nav.strapdown import Truth, load_truth
 
 NAME = "nav"
@@ -18,7 +22,16 @@ HELP = "navigate the decoded IMU stream: attitude, velocity and position errors 
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("input", metavar="INPUT", help="output of `rins-host decode` (.npz) or a CAN log")
+    parser.add_argument("inputs", nargs="+", metavar="INPUT",
+                        help="output of `rins-host decode` (.npz) or a CAN log; several are navigated "
+                             "alike and overlaid in one plot and one table")
+    parser.add_argument("--labels", default=None, metavar="A,B,...",
+                        help="comma-separated names of the inputs, one each (default: the file names)")
+    parser.add_argument("--align", default="none", metavar="S|none",
+                        help="self-align over the first S seconds (a static or moored start) and navigate "
+                             "from the estimated attitude; 'none' (default): perfect alignment, the true attitude")
+    parser.add_argument("--align-method", default="kalman", choices=METHODS,
+                        help="analytic (coarse) or kalman (coarse, then zero-velocity fine alignment; default)")
     parser.add_argument("--model", default="strapdown", metavar="MODEL[,MODEL...]",
                         help=f"one or more of {', '.join(MODELS)}, comma-separated, or 'all' "
                              "(default strapdown); with several, the summary states their differences")
@@ -41,14 +54,16 @@ def add_arguments(parser) -> None:
     parser.epilog = """\
 conventions: ENU navigation frame, body right-forward-up, C_p^b = Rz(alpha) Rx(beta) from
 the encoder angles; errors = computed minus true; attitude error phi by C_hat = (I - [phi x]) C.
-strapdown: initialised at the true attitude (perfect alignment), true position, zero
-velocity; vertical channel held (static base). simplified/linear: constant errors of
+strapdown: initialised at the true attitude (perfect alignment, --align none), or at
+the attitude of a self-alignment over the first S s (--align S; the navigation then
+starts at S), true position, zero velocity; vertical channel held. simplified/linear: constant errors of
 --errors only. Gaps: held rate up to --max-gap samples, each reported with its effect.
 
 examples:
   rins-host decode run.blf -o run.npz
   rins-host nav run.npz -o nav.npz --plot nav.png
   rins-host nav run.npz --model all --errors config/navgrade.toml -o nav.csv
+  rins-host nav sins.npz rins.npz --labels SINS,RINS --truth truth.npz --align 600 -o nav.npz --plot nav.png
 """
 
 
@@ -61,8 +76,21 @@ def _models(text: str) -> list[str]:
     return sorted(dict.fromkeys(names), key=lambda m: (m != "strapdown", MODELS.index(m)))
 
 
+def _labels(args) -> list[str]:
+    if args.labels is None:
+        names = [Path(p).stem for p in args.inputs]
+        return names if len(set(names)) == len(names) else list(args.inputs)
+    labels = [x.strip() for x in args.labels.split(",")]
+    if len(labels) != len(args.inputs) or not all(labels) or len(set(labels)) != len(labels):
+        raise UsageError(f"--labels {args.labels!r}: give {len(args.inputs)} distinct non-empty names, "
+                         "one per input, comma-separated")
+    return labels
+
+
 def run(args) -> int:
     models = _models(args.model)
+    labels = _labels(args)
+    window_s = parse_window(args.align)
     check_output_path(args.output)
     if args.plot is not None and not args.plot.endswith(".png"):
         raise UsageError(f"--plot {args.plot}: must be a .png file")
@@ -76,15 +104,38 @@ def run(args) -> int:
             raise UsageError(f"--lat {args.lat}: must be > -90 and < 90")
         errors = dataclasses.replace(errors, site=dataclasses.replace(errors.site, latitude_rad=math.radians(args.lat)))
     truth = load_truth(args.truth) if args.truth else Truth.static(errors.site)
-    stream = load_stream(args.input)
-    results = navigate(stream.slices(), stream.rate_hz, models, truth=truth, errors=errors,
-                       output_interval_s=args.interval, max_gap_samples=args.max_gap,
-                       gap_reasons=stream.gap_reasons, total_samples=len(stream))
-    summary = summary_text(results, args.input)
+    results, texts, rows = [], [], []
+    for path, label in zip(args.inputs, labels):
+        stream = load_stream(path)
+        alignment, first_row, extra = None, 0, []
+        if window_s is not None:
+            lat0 = float(truth.at(np.zeros(1))[0][0])
+            alignment = align(stream, window_s, args.align_method, lat0, errors.site.height_m, errors)
+            first_row = alignment.last_counter - int(stream.sample_counter[0])
+            extra = report_lines(alignment_report(alignment, truth, errors if args.errors else None,
+                                                  float(stream.outer_deg[0]), float(stream.inner_deg[0])))
+        found = navigate(stream.slices(first=first_row), stream.rate_hz, models, truth=truth, errors=errors,
+                         output_interval_s=args.interval, max_gap_samples=args.max_gap,
+                         gap_reasons=stream.gap_reasons, total_samples=len(stream) - first_row,
+                         alignment=alignment)
+        texts.append("\n".join([summary_text(found, path)] + extra))
+        if len(args.inputs) > 1:
+            for r in found:
+                r.model = label if len(models) == 1 else f"{label} {r.model}"
+        results.extend(found)
+        rows.extend((r.model, r, len(r.gaps)) for r in found)
+    summary = "\n\n".join(texts)
+    if len(args.inputs) > 1:
+        duration_s = max(float(r.elapsed_s[-1]) for r in results if len(r.time_s)) if any(
+            len(r.time_s) for r in results) else 0.0
+        summary += "\n\n" + "\n".join(error_table_lines(
+            rows, table_marks_h(duration_s), f"horizontal position error, {', '.join(models)}, "
+            f"{'alignment ' + args.align_method + ' ' + args.align + ' s' if window_s else 'perfect alignment'}, "
+            f"{len(args.inputs)} inputs"))
     written = write_results(args.output, results, summary)
     if args.plot:
         from host_tools.plots import navigation_errors_figure, save_figure
-        save_figure(navigation_errors_figure(results, f"rins-host nav {args.input}"), args.plot)
+        save_figure(navigation_errors_figure(results, f"rins-host nav {' '.join(args.inputs)}"), args.plot)
         written.append(args.plot)
     print(summary)
     print("wrote " + ", ".join(str(p) for p in written))

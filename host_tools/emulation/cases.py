@@ -15,7 +15,6 @@ here), each reporting its progress in device seconds through a queue.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import queue
 import statistics
@@ -32,12 +31,13 @@ from tqdm import tqdm
 from host_tools.canbus.logs import LogRecorder
 from host_tools.contract.dbc import load_database
 from host_tools.device.link import DeviceLink
-from host_tools.emulation.seam import load_emulator_config, running_emulator, unique_virtual_channel
+from host_tools.emulation.seam import load_emulator_config, running_emulator, unique_virtual_channel, with_vehicle
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import CommandError
 from host_tools.nav import NavErrors
+from host_tools.nav.align import METHODS, align, alignment_report
 from host_tools.nav.inputs import load_stream
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.strapdown import load_truth, run_strapdown
 from host_tools.sequences.motions import resolve_sequence
 from host_tools.traffic.decode.decoder import decode_log
 
@@ -46,6 +46,8 @@ from host_tools.traffic.decode.decoder import decode_log
 #: device clock (DeviceLink) always arrive in time.
 HOST_LAG_S = 0.2
 NAV_OUTPUT_INTERVAL_S = 10.0
+#: Row spacing of the truth the emulator records, s (divides NAV_OUTPUT_INTERVAL_S).
+TRUTH_INTERVAL_S = 1.0
 DEVICE_TIMEOUT_S = 5.0
 PROGRESS_INTERVAL_S = 1.0
 
@@ -71,6 +73,9 @@ class CaseResult:
     sequence_length: int
     imu_gaps: int
     nav: NavErrors
+    truth_path: Path | None = None
+    config_path: str | None = None
+    alignment: object | None = None      # nav.align.Alignment, None = perfect alignment
 
     def executed_period(self) -> str:
         """The first full period of motions the device reported (DeviceStatus)."""
@@ -140,30 +145,39 @@ def _drive(link: DeviceLink, sequence_id: int | None, motions, until: RecordUnti
 
 def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: float, *,
              fd: bool, seed: int, imu_rate_hz: int | None = None, progress_queue=None,
-             index: int = 0) -> CaseResult:
+             index: int = 0, vehicle_path: str | None = None, align_s: float | None = None,
+             align_method: str = "kalman") -> CaseResult:
     """Run one case end to end (see the module docstring); files go to ``out_dir``.
 
-    ``imu_rate_hz`` overrides the configuration's IMU output rate.
+    ``imu_rate_hz`` overrides the configuration's IMU output rate; ``vehicle_path`` a TOML
+    whose ``[vehicle]`` replaces the configuration's. The emulator writes the true
+    trajectory (``SLUG.truth.npz``), which the navigation is compared with. ``align_s``:
+    the device runs ``align_s`` longer, the first ``align_s`` seconds self-align
+    (``nav.align``, ``align_method``) and the navigation starts from that estimate, so it
+    lasts ``duration_s``; None: perfect alignment.
     """
     db = load_database()
     config = load_emulator_config(config_path, **({} if imu_rate_hz is None else {"rate_hz": imu_rate_hz}))
+    config = with_vehicle(config, vehicle_path)
     errors = load_error_config(config_path)
+    record_s = duration_s + (align_s or 0.0)
     sequence_id, motions = (None, None) if case.sequence is None else resolve_sequence(case.sequence, db)
     log_path = out_dir / f"{case.slug}.blf"
     decoded_path = out_dir / f"{case.slug}.npz"
 
     def progress(device_s: float) -> None:
         if progress_queue is not None:
-            progress_queue.put((index, min(device_s, duration_s)))
+            progress_queue.put((index, min(device_s, record_s)))
 
     channel = unique_virtual_channel(case.slug)
     host_bus = can.Bus(interface="virtual", channel=channel,
                        rx_queue_size=host_queue_frames(config.imu.rate_hz, fd))
     recorder = LogRecorder(log_path)
     try:
-        with running_emulator(channel, config, fd=fd, seed=seed, speed=None):
+        with running_emulator(channel, config, fd=fd, seed=seed, speed=None,
+                              truth_interval_s=TRUTH_INTERVAL_S) as node:
             link = DeviceLink(host_bus, db, ack_timeout_s=DEVICE_TIMEOUT_S)
-            until = RecordUntil(recorder, link, duration_s)
+            until = RecordUntil(recorder, link, record_s)
             link.taps.append(until)
             link.attach()
             try:
@@ -181,16 +195,24 @@ def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: flo
     executed = [(s.motion, s.start_s, s.end_s) for s in timeline.motions()
                 if s.start_s is not None and s.end_s is not None]
     dwells = [s.duration_s for s in timeline.dwells() if s.duration_s is not None]
+    truth_path = out_dir / f"{case.slug}.truth.npz"
+    node.truth.write(truth_path)
     summary = decode_log(log_path, decoded_path, db)
     stream = load_stream(decoded_path)
-    nav = run_strapdown(stream.slices(), stream.rate_hz, Truth.static(errors.site),
+    truth = load_truth(truth_path)
+    alignment, first_row = None, 0
+    if align_s is not None:
+        alignment = align(stream, align_s, align_method, errors.site.latitude_rad, errors.site.height_m, errors)
+        first_row = alignment.last_counter - int(stream.sample_counter[0])
+    nav = run_strapdown(stream.slices(first=first_row), stream.rate_hz, truth,
                         output_interval_s=NAV_OUTPUT_INTERVAL_S, gap_reasons=stream.gap_reasons,
-                        total_samples=len(stream), progress=False)
+                        total_samples=len(stream) - first_row, progress=False, alignment=alignment)
     nav.model = case.label
     return CaseResult(
         case=case, log_path=log_path, decoded_path=decoded_path, wall_s=wall_s,
         frames=recorder.frames_written, executed_motions=executed, executed_dwells_s=dwells,
         sequence_length=reported_length, imu_gaps=summary.gaps, nav=nav,
+        truth_path=truth_path, config_path=config_path, alignment=alignment,
     )
 
 
@@ -201,19 +223,21 @@ def _reported_length(timeline) -> int:
 
 def run_cases(cases: list[Case], out_dir: Path, config_path: str | None, duration_s: float, *,
               fd: bool, seed: int, imu_rate_hz: int | None = None, workers: int = 2,
-              show_progress: bool = True) -> list[CaseResult]:
+              show_progress: bool = True, vehicle_path: str | None = None, align_s: float | None = None,
+              align_method: str = "kalman") -> list[CaseResult]:
     """Run ``cases`` in up to ``workers`` processes, with one progress bar in device hours."""
     out_dir.mkdir(parents=True, exist_ok=True)
     context = multiprocessing.get_context("spawn")
     manager = context.Manager()
     updates = manager.Queue()
     done_s = [0.0] * len(cases)
-    total_h = len(cases) * duration_s / 3600.0
+    total_h = len(cases) * (duration_s + (align_s or 0.0)) / 3600.0
     with ProcessPoolExecutor(max_workers=max(1, min(workers, len(cases))), mp_context=context) as pool, \
             tqdm(total=round(total_h, 3), unit="h", desc="emulated device time", disable=not show_progress,
                  bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} h [{elapsed}<{remaining}]") as bar:
         futures = [pool.submit(run_case, case, out_dir, config_path, duration_s, fd=fd, seed=seed,
-                               imu_rate_hz=imu_rate_hz, progress_queue=updates, index=i)
+                               imu_rate_hz=imu_rate_hz, progress_queue=updates, index=i,
+                               vehicle_path=vehicle_path, align_s=align_s, align_method=align_method)
                    for i, case in enumerate(cases)]
         last_draw = time.monotonic()
         while not all(f.done() for f in futures):
@@ -233,8 +257,24 @@ def run_cases(cases: list[Case], out_dir: Path, config_path: str | None, duratio
     return results
 
 
-def error_at(result: NavErrors, hours: float) -> float:
-    """Horizontal position error at ``hours`` (the output sample at or after it), m; nan if the
-    run is shorter."""
-    i = int(np.searchsorted(result.time_s, hours * 3600.0 - 1e-6))
-    return float(result.horizontal_m[i]) if i < len(result.time_s) else math.nan
+
+def add_vehicle_and_align_arguments(parser) -> None:
+    """``--vehicle FILE``, ``--align S|none`` and ``--align-method`` of ``demo`` and ``compare``."""
+    parser.add_argument("--vehicle", metavar="FILE",
+                        help="a TOML whose [vehicle] table moves the vehicle (docs/config.md); "
+                             "default: the --errors file's [vehicle], else static")
+    parser.add_argument("--align", default="none", metavar="S|none",
+                        help="self-align over the first S s of every run (the device runs S longer) and "
+                             "navigate from the estimate; 'none' (default): perfect alignment")
+    parser.add_argument("--align-method", default="kalman", choices=METHODS,
+                        help="analytic or kalman (default) alignment")
+
+
+def alignment_summary(result: CaseResult) -> dict | None:
+    """The alignment report of a case (``nav.align.alignment_report``), None without alignment."""
+    if result.alignment is None:
+        return None
+    errors = load_error_config(result.config_path)
+    with np.load(result.decoded_path) as data:
+        outer0, inner0 = float(data["gimbal_outer_deg"][0]), float(data["gimbal_inner_deg"][0])
+    return alignment_report(result.alignment, load_truth(result.truth_path), errors, outer0, inner0)

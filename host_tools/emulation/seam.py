@@ -19,6 +19,7 @@ import can
 
 from firmware_sim.config import ConfigError, FirmwareConfig, load_config
 from firmware_sim.node import FirmwareNode
+from firmware_sim.vehicle import load_vehicle_config
 from host_tools.exceptions import UsageError
 
 _channel_numbers = itertools.count()
@@ -45,16 +46,29 @@ def load_emulator_config(path: str | Path | None, **imu_overrides) -> FirmwareCo
     return config
 
 
+def with_vehicle(config: FirmwareConfig, path: str | Path | None) -> FirmwareConfig:
+    """``config`` with the ``[vehicle]`` table of the TOML at ``path`` (its other tables ignored);
+    None keeps the config's own."""
+    if path is None:
+        return config
+    try:
+        return dataclasses.replace(config, vehicle=load_vehicle_config(path))
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
 @contextmanager
 def running_emulator(
-    channel: str, config: FirmwareConfig, *, fd: bool, seed: int, speed: float | None = None
+    channel: str, config: FirmwareConfig, *, fd: bool, seed: int, speed: float | None = None,
+    truth_interval_s: float | None = None,
 ) -> Iterator[FirmwareNode]:
     """Run the emulator on the virtual bus ``channel`` for the duration of the ``with``.
 
-    ``speed`` None runs as fast as the bus accepts (paced by the receivers' queues).
+    ``speed`` None runs as fast as the bus accepts (paced by the receivers' queues);
+    ``truth_interval_s`` records the true trajectory (``node.truth``) at that spacing.
     """
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    node = FirmwareNode(bus, config, fd=fd, speed=speed, seed=seed)
+    node = FirmwareNode(bus, config, fd=fd, speed=speed, seed=seed, truth_interval_s=truth_interval_s)
     try:
         with node:
             yield node

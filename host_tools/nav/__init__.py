@@ -29,7 +29,9 @@ class NavErrors:
     ``time_s`` (M,) on the device's simulation clock; ``phi_rad`` (M, 3) attitude error
     (E, N, U); ``dvel_mps`` (M, 3) velocity error; ``dpos_m`` (M, 2) east and north
     position error. ``notes``: statements about how the result was made (initialisation,
-    held channels, neglected terms); ``gaps``: the gap reports (``inputs.GapReport``).
+    held channels, neglected terms); ``gaps``: the gap reports (``inputs.GapReport``);
+    ``start_s``: the time of the sample the navigation started from (plots and the
+    error marks count from it).
     """
 
     model: str
@@ -39,6 +41,7 @@ class NavErrors:
     dpos_m: np.ndarray
     notes: list[str] = field(default_factory=list)
     gaps: list = field(default_factory=list)
+    start_s: float = 0.0
 
     @property
     def horizontal_m(self) -> np.ndarray:
@@ -52,10 +55,16 @@ class NavErrors:
         return np.degrees(self.phi_rad[:, 2])
 
     @staticmethod
-    def concatenate(model: str, parts: list[tuple], notes: list[str], gaps: list) -> "NavErrors":
+    def concatenate(model: str, parts: list[tuple], notes: list[str], gaps: list,
+                    start_s: float = 0.0) -> "NavErrors":
         """Join chunk results ``(time, phi, dvel, dpos)`` into one NavErrors."""
         if not parts:
             empty = np.zeros((0, 3))
-            return NavErrors(model, np.zeros(0), empty, empty, np.zeros((0, 2)), notes, gaps)
+            return NavErrors(model, np.zeros(0), empty, empty, np.zeros((0, 2)), notes, gaps, start_s)
         cols = [np.concatenate(c) for c in zip(*parts)]
-        return NavErrors(model, *cols, notes=notes, gaps=gaps)
+        return NavErrors(model, *cols, notes=notes, gaps=gaps, start_s=start_s)
+
+    @property
+    def elapsed_s(self) -> np.ndarray:
+        """Time since the navigation started, s."""
+        return self.time_s - self.start_s

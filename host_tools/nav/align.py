@@ -328,3 +328,49 @@ def floor_errors(errors, truth, time_s: float, outer_deg0: float, inner_deg0: fl
     C_floor = Rotation.from_rotvec([-phi_e, -phi_n, -phi_u]).as_matrix() @ C_b_n   # C_hat = R(-phi) C
     return _hpr_difference_arcsec(C_floor, C_b_n)
 
+
+
+def parse_window(text: str, option: str = "--align") -> float | None:
+    """``S`` (seconds > 0) or ``none`` (perfect alignment: None); else UsageError naming ``option``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise UsageError(f"{option} {text!r}: must be a number of seconds > 0, or 'none'")
+    return value
+
+
+def alignment_report(alignment: Alignment, truth, errors=None, outer_deg0: float = 0.0,
+                     inner_deg0: float = 0.0) -> dict:
+    """The estimate (deg), its error against ``truth`` and, with ``errors``, the fixed-IMU floor
+    (arcsec, keys roll, pitch, heading): the JSON of ``rins-host align`` and the summaries."""
+    hpr = alignment.hpr_deg()
+    report = {"method": alignment.method, "window_s": alignment.window_s, "time_s": alignment.time_s,
+              "attitudes": alignment.attitudes,
+              "roll_deg": float(hpr[2]), "pitch_deg": float(hpr[1]), "heading_deg": float(hpr[0]),
+              "error_arcsec": attitude_errors(alignment, truth)}
+    if errors is not None:
+        lat = float(truth.at(np.zeros(1))[0][0])
+        report["floor_arcsec"] = floor_errors(errors, truth, alignment.time_s, outer_deg0, inner_deg0, lat)
+    if alignment.gyro_bias_p is not None:
+        report["gyro_bias_dph"] = [float(x) for x in np.degrees(alignment.gyro_bias_p) * 3600]
+        report["accel_bias_ug"] = [float(x) for x in alignment.accel_bias_p / 9.80665e-6]
+    return report
+
+
+def report_lines(report: dict) -> list[str]:
+    """The report of :func:`alignment_report` as summary lines."""
+    e = report["error_arcsec"]
+    lines = [f"alignment: {report['method']} over the first {report['window_s']:g} s "
+             f"({report['attitudes']} gimbal attitude(s) at rest)",
+             f"  estimate at {report['time_s']:.3f} s: roll {report['roll_deg']:.6f}, pitch {report['pitch_deg']:.6f}, "
+             f"heading {report['heading_deg']:.6f} deg",
+             f"  error (estimate - truth): roll {e['roll']:.2f}, pitch {e['pitch']:.2f}, heading {e['heading']:.2f} arcsec"]
+    if "floor_arcsec" in report:
+        f = report["floor_arcsec"]
+        lines.append(f"  fixed-IMU floor of the biases: roll {f['roll']:.2f}, pitch {f['pitch']:.2f}, "
+                     f"heading {f['heading']:.2f} arcsec")
+    return lines

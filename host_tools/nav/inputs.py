@@ -85,9 +85,9 @@ class ImuStream:
     def __len__(self) -> int:
         return len(self.sample_counter)
 
-    def slices(self, chunk_samples: int = DEFAULT_CHUNK_SAMPLES) -> Iterator["ImuChunk"]:
-        """The stream as consecutive :class:`ImuChunk` views."""
-        for start in range(0, len(self), chunk_samples):
+    def slices(self, chunk_samples: int = DEFAULT_CHUNK_SAMPLES, first: int = 0) -> Iterator["ImuChunk"]:
+        """The stream from row ``first`` on as consecutive :class:`ImuChunk` views."""
+        for start in range(first, len(self), chunk_samples):
             stop = start + chunk_samples
             yield ImuChunk(self.sample_counter[start:stop], self.dtheta_rad[start:stop],
                            self.dvel_mps[start:stop], self.outer_deg[start:stop],
@@ -194,17 +194,30 @@ def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
                      arrays["gimbal_outer_deg"], arrays["gimbal_inner_deg"], reasons, theirs, source)
 
 
-def load_stream(path: str | os.PathLike) -> ImuStream:
-    """Read a decoded npz, or decode a CAN log (any other suffix) through ``host_tools.traffic.decode.decoder``."""
+def load_decoded(path: str | os.PathLike) -> dict:
+    """The decoded arrays (``docs/decoded-format.md``) of a decoded npz, or of a CAN log (any
+    other suffix) decoded in memory through ``host_tools.traffic.decode.decoder``."""
     where = os.fspath(path)
     if not Path(where).is_file():
         raise UsageError(f"{where}: no such file")
     if where.endswith(".npz"):
         try:
-            return stream_from_arrays(npz_arrays(where), where)
+            return npz_arrays(where)
         except (OSError, ValueError, zipfile.BadZipFile) as exc:
             raise UsageError(f"{where}: not a readable npz: {exc}") from None
-    return stream_from_arrays(_decode_log(where), where)
+    return _decode_log(where)
+
+
+def load_stream(path: str | os.PathLike) -> ImuStream:
+    """The checked IMU stream of a decoded npz or a CAN log (:func:`load_decoded`)."""
+    where = os.fspath(path)
+    data = load_decoded(where)
+    if not where.endswith(".npz"):
+        return stream_from_arrays(data, where)
+    try:               # the npz's columns are read from the file here
+        return stream_from_arrays(data, where)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise UsageError(f"{where}: not a readable npz: {exc}") from None
 
 
 class FileColumn:

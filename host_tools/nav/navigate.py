@@ -12,10 +12,10 @@ from tqdm import tqdm
 
 from host_tools.exceptions import UsageError
 from host_tools.nav import MODELS, NavErrors
-from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, contiguous_chunks, output_every_samples
+from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, contiguous_chunks, output_every_samples, sample_time_s
 from host_tools.nav.linear import linear_model
 from host_tools.nav.simplified import simplified_model
-from host_tools.nav.strapdown import Strapdown
+from host_tools.nav.strapdown import Strapdown, from_first_truth_row
 
 #: A progress bar is shown (on a terminal) above this many samples.
 PROGRESS_MIN_SAMPLES = 2_000_000
@@ -23,11 +23,14 @@ PROGRESS_MIN_SAMPLES = 2_000_000
 
 def navigate(chunks, rate_hz: float, models, *, truth=None, errors=None, output_interval_s: float = 1.0,
              max_gap_samples: int = DEFAULT_MAX_GAP_SAMPLES, gap_reasons=None,
-             total_samples: int | None = None, progress: bool | None = None) -> list[NavErrors]:
+             total_samples: int | None = None, progress: bool | None = None,
+             alignment=None) -> list[NavErrors]:
     """Navigate ``chunks`` (an iterable of ``inputs.ImuChunk``) with each of ``models``.
 
     ``truth`` (``strapdown.Truth``) is needed by the strapdown model, ``errors``
-    (``error_config.ErrorConfig``) by the simplified and linear ones. ``progress``: a
+    (``error_config.ErrorConfig``) by the simplified and linear ones. ``alignment``
+    (``align.Alignment``): the strapdown model starts from its attitude, and ``chunks``
+    must start with the alignment's last sample; None is perfect alignment. ``progress``: a
     tqdm bar; None shows it only on a terminal for runs above PROGRESS_MIN_SAMPLES.
     Returns one NavErrors per model, in the order given, with the gap reports.
     """
@@ -38,9 +41,11 @@ def navigate(chunks, rate_hz: float, models, *, truth=None, errors=None, output_
         raise UsageError("the strapdown model needs the truth")
     if any(m != "strapdown" for m in models) and errors is None:
         raise UsageError("the simplified and linear models need the sensor errors (--errors)")
+    if truth is not None and alignment is None:
+        chunks = from_first_truth_row(chunks, rate_hz, truth)
     first, filled, gaps = contiguous_chunks(chunks, rate_hz, max_gap_samples, gap_reasons)
     every = output_every_samples(rate_hz, output_interval_s)
-    build = {"strapdown": lambda: Strapdown(first, rate_hz, every, truth),
+    build = {"strapdown": lambda: Strapdown(first, rate_hz, every, truth, alignment),
              "linear": lambda: linear_model(first, rate_hz, every, errors),
              "simplified": lambda: simplified_model(first, rate_hz, every, errors)}
     runners = [build[m]() for m in models]
@@ -55,4 +60,5 @@ def navigate(chunks, rate_hz: float, models, *, truth=None, errors=None, output_
             for runner, out in zip(runners, parts):
                 out.append(runner.step(chunk))
             bar.update(int(chunk.real.sum()))
-    return [NavErrors.concatenate(r.model, out, list(r.notes), gaps) for r, out in zip(runners, parts)]
+    start_s = float(sample_time_s(first.sample_counter[0], rate_hz))
+    return [NavErrors.concatenate(r.model, out, list(r.notes), gaps, start_s) for r, out in zip(runners, parts)]

@@ -13,6 +13,7 @@ earlier result):
 from __future__ import annotations
 
 import csv
+import math
 import os
 from pathlib import Path
 
@@ -42,6 +43,37 @@ def _model_lines(r: NavErrors) -> list[str]:
         f"  tilt error (E, N), final: {np.degrees(r.phi_rad[-1, 0]) * 3600:.2f}, "
         f"{np.degrees(r.phi_rad[-1, 1]) * 3600:.2f} arcsec",
     ]
+
+
+#: Marks of the error table, hours since the navigation started.
+TABLE_MARKS_H = (1.0, 8.0, 24.0, 72.0)
+
+
+def error_at(result: NavErrors, hours: float) -> float:
+    """Horizontal position error ``hours`` after the navigation started (the output sample at or
+    just before it, within 1 s), m; nan if the run is shorter."""
+    i = int(np.searchsorted(result.elapsed_s, hours * 3600.0 - 1.0))
+    return float(result.horizontal_m[i]) if i < len(result.time_s) else math.nan
+
+
+def table_marks_h(duration_s: float) -> list[float]:
+    """The marks of :data:`TABLE_MARKS_H` a run of ``duration_s`` reaches (else its end)."""
+    return [h for h in TABLE_MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
+
+
+def error_table_lines(rows: list[tuple[str, NavErrors, int]], marks_h: list[float], title: str) -> list[str]:
+    """The Markdown table of ``compare`` and multi-input ``nav``: horizontal position error in nmi (m)
+    per run at each mark, the maximum and the IMU gaps; ``rows`` are (label, result, gaps)."""
+    def cell(m: float) -> str:
+        return "-" if math.isnan(m) else f"{m / NMI_M:.3f} nmi ({m:,.0f} m)"
+
+    header = ["run"] + [f"{h:g} h" for h in marks_h] + ["max", "IMU gaps"]
+    lines = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for label, result, gaps in rows:
+        peak = float(result.horizontal_m.max()) if len(result.time_s) else math.nan
+        cells = [label] + [cell(error_at(result, h)) for h in marks_h] + [cell(peak), str(gaps)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def comparison_lines(results: list[NavErrors]) -> list[str]:

@@ -9,8 +9,10 @@ body attitude is C_b^n = C_p^n (C_p^b)^T with C_p^b = Rz(alpha) Rx(beta) from th
 angles of each sample (rins-model.md section 3).
 
 Initialisation: perfect alignment (the true attitude C_b^n C_p^b at the first sample's
-encoder angles), the true position and velocity (zero on a static base), at the first
-sample's time; that sample's increments only seed the coning and sculling terms.
+encoder angles), or the attitude of a self-alignment (``align.Alignment``, whose last
+sample is then the first one here), the true position and velocity (zero on a static
+base), at the first sample's time; that sample's increments only seed the coning and
+sculling terms.
 Vertical channel held (no aiding on a static base): v_U = 0 and the height stays
 constant. Errors are computed minus true at the output samples, against the site
 (static base) or a ``--truth`` file (:func:`load_truth`). Gaps: the rule of
@@ -73,6 +75,32 @@ class Truth:
         return lat, lon, h, vel, dcm_body_to_nav(heading, interp(self.hpr_deg[:, 1]), interp(self.hpr_deg[:, 2]))
 
 
+def from_first_truth_row(chunks, rate_hz: float, truth: Truth):
+    """``chunks`` from the first sample whose time is a row of ``truth`` (within 1 ns) on.
+
+    A perfect alignment takes the true attitude at the first sample; between rows the
+    truth is interpolated linearly, which a rolling vehicle does not follow, so the
+    navigation starts exactly on a row. A static truth (one row) starts at once.
+    """
+    rows = truth.time_s
+    chunks = iter(chunks)
+    if len(rows) == 1:
+        yield from chunks
+        return
+    for chunk in chunks:
+        t = sample_time_s(chunk.sample_counter, rate_hz)
+        i = np.clip(np.searchsorted(rows, t), 1, len(rows) - 1)
+        on_row = np.minimum(np.abs(rows[i] - t), np.abs(rows[i - 1] - t)) < 1e-9
+        if on_row.any():
+            k = int(np.argmax(on_row))
+            yield ImuChunk(chunk.sample_counter[k:], chunk.dtheta_rad[k:], chunk.dvel_mps[k:],
+                           chunk.outer_deg[k:], chunk.inner_deg[k:],
+                           None if chunk.real is None else chunk.real[k:])
+            yield from chunks
+            return
+    raise UsageError("no IMU sample falls on a time of the truth file's rows: cannot start a perfect alignment")
+
+
 def load_truth(path: str | os.PathLike) -> Truth:
     """Read a ``--truth`` npz with the keys :data:`TRUTH_KEYS` (degrees, m, m/s, s)."""
     where = os.fspath(path)
@@ -111,15 +139,24 @@ class Strapdown:
     notes = ("initialised at the true attitude (perfect alignment), true position and velocity",
              "vertical channel held (static base, no aiding): v_U = 0, height constant")
 
-    def __init__(self, first: ImuChunk, rate_hz: float, output_every: int, truth: Truth):
+    def __init__(self, first: ImuChunk, rate_hz: float, output_every: int, truth: Truth,
+                 alignment=None):
         self.rate_hz = rate_hz
         self.dt = 1.0 / rate_hz
         self.truth = truth
         self.output_every = output_every
         t0 = sample_time_s(first.sample_counter[0], rate_hz)
         lat, lon, h, vel, C_b_n = truth.at(np.array([t0]))
-        C_p_b = dcm_platform_to_body(np.radians(first.outer_deg[0]), np.radians(first.inner_deg[0]))
-        self.C_p_n = np.ascontiguousarray(C_b_n[0] @ C_p_b)
+        if alignment is None:
+            C_p_b = dcm_platform_to_body(np.radians(first.outer_deg[0]), np.radians(first.inner_deg[0]))
+            self.C_p_n = np.ascontiguousarray(C_b_n[0] @ C_p_b)
+        else:
+            if int(first.sample_counter[0]) != alignment.last_counter:
+                raise ValueError(f"strapdown: the navigation starts at sample {int(first.sample_counter[0])}, "
+                                 f"the alignment ends at {alignment.last_counter}")
+            self.C_p_n = np.ascontiguousarray(alignment.C_p_n)
+            self.notes = (f"initialised at the {alignment.describe()}, true position, zero velocity",
+                          self.notes[1])
         self.vel = np.array([vel[0, 0], vel[0, 1], 0.0])
         self.pos = np.array([lat[0], lon[0], h[0]])
         self.prev = np.concatenate([first.dtheta_rad[0], first.dvel_mps[0]]).astype(float)

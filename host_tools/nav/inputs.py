@@ -241,9 +241,14 @@ class FileColumn:
         """The same column converted to ``dtype`` as it is read."""
         return FileColumn(self.path, self.offset, self.dtype, self.shape, dtype)
 
-    def __getitem__(self, rows: slice) -> np.ndarray:
+    def __getitem__(self, rows: slice | int) -> np.ndarray:
+        if isinstance(rows, (int, np.integer)):          # one row, as numpy indexes it
+            index = int(rows) + (len(self) if rows < 0 else 0)
+            if not 0 <= index < len(self):
+                raise IndexError(f"row {int(rows)} out of range for {len(self)} rows")
+            return self[index:index + 1][0]
         if not isinstance(rows, slice) or rows.step not in (None, 1):
-            raise TypeError("FileColumn supports contiguous row slices only")
+            raise TypeError("FileColumn supports contiguous row slices and single rows only")
         start, stop, _ = rows.indices(len(self))
         count = max(0, stop - start) * self._row
         block = np.fromfile(self.path, dtype=self.dtype, count=count,

@@ -17,7 +17,7 @@ import threading
 import can
 
 from . import FIRMWARE_VERSION
-from .config import ConfigError, load_config
+from .config import ConfigError, load_statistical_config
 from .node import FirmwareNode
 from .protocol import DEFAULT_DBC_PATH, load_database
 
@@ -85,7 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fd", action="store_true", help="IMU as one CAN FD frame per sample (default: config's [imu] format)")
     p.add_argument("--config", metavar="FILE", help="emulator TOML config (docs/config.md)")
     p.add_argument("--speed", type=_speed, default=1.0, metavar="FACTOR|max", help="simulation speed (default 1)")
-    p.add_argument("--seed", type=_seed, default=0, help="seed of the random sensor errors (default 0)")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help="seed of the random sensor errors: the noise, and the draw of errors given "
+                        "as distributions, NAME_sigma / NAME_uniform (default 0)")
     p.add_argument("--dbc", metavar="PATH", default=str(DEFAULT_DBC_PATH), help="the DBC contract")
     p.add_argument("--version", action="version", version="rins-fw " + ".".join(map(str, FIRMWARE_VERSION)))
     return p
@@ -127,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, stop: threading.Event) -> int:
     try:
-        config = load_config(args.config)
+        statistical = load_statistical_config(args.config)
+        config = statistical.draw(args.seed)   # errors given as distributions: one realisation
         fd = args.fd or config.imu.format == "fd"
         try:
             load_database(args.dbc)
@@ -151,7 +154,9 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         speed = "max" if args.speed is None else f"{args.speed:g}x"
         print(f"rins-fw {'.'.join(map(str, FIRMWARE_VERSION))}: {kwargs.get('interface')} "
               f"channel {kwargs.get('channel')}, IMU {'fd' if fd else 'classic'} {config.imu.rate_hz} Hz, "
-              f"speed {speed}, seed {args.seed}, DBC {node.db.version} ({args.dbc}); SIGINT/SIGTERM stops",
+              f"speed {speed}, seed {args.seed}, DBC {node.db.version} ({args.dbc})"
+              + (f", {len(statistical.distributions)} error keys drawn from their distributions"
+                 if statistical.distributions else "") + "; SIGINT/SIGTERM stops",
               file=sys.stderr, flush=True)
         node.run(stop)
     finally:

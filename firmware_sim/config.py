@@ -22,6 +22,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
 
+import numpy as np
+
 IMU_FORMATS = ("classic", "fd")
 MAX_RATE_DPS = 100.0
 """Highest gimbal rate, deg/s: ``[gimbal] rate_dps`` and HostCommand SET_RATE."""
@@ -259,14 +261,159 @@ def load_config(path: str | os.PathLike | None) -> FirmwareConfig:
     if path is None:
         return FirmwareConfig()
     where = os.fspath(path)
+    data = _read_toml(where)
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _read_toml(where: str) -> dict[str, Any]:
+    """The parsed TOML at ``where``; ConfigError (one line, prefixed with it) if unreadable."""
     try:
         with open(where, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except OSError as exc:
         raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+
+
+# --- statistical error files: NAME_sigma, NAME_uniform (docs/config.md) --------------------
+
+DISTRIBUTION_KINDS = {"sigma": "normal", "uniform": "uniform"}
+"""Key suffix -> distribution: ``NAME_sigma`` (zero-mean normal), ``NAME_uniform = [low, high]``."""
+
+
+@dataclass(frozen=True)
+class ErrorDistribution:
+    """One error key drawn at random: ``value = NAME + draw``, axis by axis, independently.
+
+    ``kind`` "normal": ``params`` are the per-axis 1-sigma (unit of NAME); "uniform":
+    ``params`` = (low, high), the same bounds on every axis.
+    """
+
+    table: str                  # "gyro" or "accel"
+    key: str                    # e.g. "bias_dph"
+    kind: str                   # "normal" or "uniform"
+    params: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class StatisticalConfig:
+    """A configuration whose errors are known only as distributions.
+
+    ``nominal``: the file with every ``NAME`` as written (distribution keys left out);
+    :meth:`draw` gives one realisation, a plain :class:`FirmwareConfig`.
+    """
+
+    nominal: FirmwareConfig
+    distributions: tuple[ErrorDistribution, ...] = ()
+
+    def draw(self, seed: int) -> FirmwareConfig:
+        """One realisation from ``seed`` (a pure function of it).
+
+        Each distributed key has its own stream, ``SeedSequence([seed, DRAW_STREAM,
+        table, key])`` (table and key by their order in ``_ERROR_TABLES`` and the
+        dataclass), so adding a distribution to one key never changes another key's
+        draw, and the draws are independent of the noise stream that ``seed`` also drives
+        (``ImuSimulator``: ``PCG64(seed)``).
+        """
+        if not self.distributions:
+            return self.nominal
+        tables = {name: getattr(self.nominal.errors, name) for name in _ERROR_TABLES}
+        changes: dict[str, dict[str, tuple[float, ...]]] = {name: {} for name in _ERROR_TABLES}
+        for d in self.distributions:
+            table = tables[d.table]
+            names = [f.name for f in dataclasses.fields(table)]
+            rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+                [int(seed), _DRAW_STREAM, list(_ERROR_TABLES).index(d.table), names.index(d.key)])))
+            nominal = np.array(getattr(table, d.key))
+            if d.kind == "normal":
+                drawn = nominal + np.array(d.params) * rng.standard_normal(len(nominal))
+            else:
+                drawn = nominal + rng.uniform(d.params[0], d.params[1], len(nominal))
+            changes[d.table][d.key] = tuple(float(x) for x in drawn)
+        errors = SensorErrors(**{name: dataclasses.replace(tables[name], **changes[name])
+                                 for name in _ERROR_TABLES})
+        return dataclasses.replace(self.nominal, errors=errors)
+
+
+_DRAW_STREAM = 0x64726177   # "draw": keeps the realisation streams apart from PCG64(seed)
+
+
+def _distribution(table: str, cls: type, key: str, value: Any) -> ErrorDistribution | None:
+    """The distribution a key ``NAME_suffix`` of ``[errors.table]`` states, None for a plain key.
+
+    Raises ConfigError for an unknown suffix, a key that takes no distribution, a negative
+    or non-finite sigma, or bad uniform bounds.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if key in fields:
+        return None
+    base = max((name for name in fields if key.startswith(name + "_")), key=len, default=None)
+    if base is None:
+        raise ConfigError(f"unknown key [errors.{table}] {key}")
+    suffix = key[len(base) + 1:]
+    where = f"[errors.{table}] {key} = {value!r}"
+    if suffix not in DISTRIBUTION_KINDS:
+        raise ConfigError(f"[errors.{table}] {key}: unknown distribution {suffix!r} "
+                          f"(use {base}_sigma or {base}_uniform)")
+    meta = fields[base].metadata
+    if meta.get("kind") != "floats":
+        raise ConfigError(f"[errors.{table}] {key}: {base} takes no distribution")
+    n = meta["length"]
+    non_negative = meta["check"] is _non_negative
+    if suffix == "sigma":
+        if non_negative:
+            raise ConfigError(f"[errors.{table}] {key}: {base} must stay >= 0; "
+                              f"a normal draw could be negative (use {base}_uniform)")
+        items = value if isinstance(value, list) else [value] * n
+        if len(items) != n:
+            raise ConfigError(f"{where}: must be a number or a list of {n} numbers")
+        sigma = _coerce(table, key, list(items), {"kind": "floats", "length": n, "check": _non_negative})
+        return ErrorDistribution(table, base, "normal", sigma)
+    low, high = _coerce(table, key, value, {"kind": "floats", "length": 2, "check": _finite})
+    if low > high:
+        raise ConfigError(f"{where}: low must be <= high")
+    if non_negative and low < 0:
+        raise ConfigError(f"{where}: {base} must stay >= 0, so low must be >= 0")
+    return ErrorDistribution(table, base, "uniform", (low, high))
+
+
+def statistical_config_from_dict(data: dict[str, Any]) -> StatisticalConfig:
+    """Like :func:`config_from_dict`, with ``NAME_sigma`` / ``NAME_uniform`` keys in ``[errors.*]``.
+
+    Refuses two distributions for one key, and unknown suffixes, with one line.
+    """
+    plain = dict(data)
+    found: list[ErrorDistribution] = []
+    errors = data.get("errors")
+    if isinstance(errors, dict):
+        plain["errors"] = dict(errors)
+        for sub, table in errors.items():
+            if sub not in _ERROR_TABLES or not isinstance(table, dict):
+                continue          # config_from_dict names the problem
+            kept = {}
+            for key, value in table.items():
+                d = _distribution(sub, _ERROR_TABLES[sub], key, value)
+                if d is None:
+                    kept[key] = value
+                elif any(o.table == d.table and o.key == d.key for o in found):
+                    raise ConfigError(f"[errors.{sub}] {d.key}: more than one distribution "
+                                      "(give _sigma or _uniform, not both)")
+                else:
+                    found.append(d)
+            plain["errors"][sub] = kept
+    return StatisticalConfig(config_from_dict(plain), tuple(found))
+
+
+def load_statistical_config(path: str | os.PathLike | None) -> StatisticalConfig:
+    """Read a TOML file that may state errors as distributions (see :func:`load_config`)."""
+    if path is None:
+        return StatisticalConfig(FirmwareConfig())
+    where = os.fspath(path)
     try:
-        return config_from_dict(data)
+        return statistical_config_from_dict(_read_toml(where))
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None

@@ -76,10 +76,13 @@ class ImuSimulator:
         ``[imu]`` (rate, lever arm), ``[site]`` and ``[errors.*]`` are used.
     seed : int
         Seed of the ``PCG64`` generator behind every random error (bit-for-bit runs).
+    rate_hz : int, optional
+        Sample rate overriding ``[imu] rate_hz`` (the host's direct path, no bus, may go below
+        the CAN output's 100 Hz).
     """
 
-    def __init__(self, config: FirmwareConfig, seed: int = 0):
-        self.rate_hz: int = config.imu.rate_hz
+    def __init__(self, config: FirmwareConfig, seed: int = 0, rate_hz: int | None = None):
+        self.rate_hz: int = config.imu.rate_hz if rate_hz is None else int(rate_hz)
         self.dt_s: float = 1.0 / self.rate_hz
         site = config.site
         self.C_b_n = dcm_body_to_nav(site.heading_deg * DEG, site.pitch_deg * DEG,

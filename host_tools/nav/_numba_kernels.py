@@ -151,47 +151,91 @@ def strapdown_chunk(dtheta, dvel, emit, dt, C, v, pos, prev, out_C, out_v, out_p
     return n_out
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _forcing_geometry(outer_rad, inner_rad, k, C_b_n, omega_ie_n, f_n, dt, C_p_b, C, dth, f_p):
+    """Sample interval k of the error forcing: C (C_p^n), dth (dtheta^p) and f_p (f^p), in place.
+
+    At the interval's mid angles: C_p^n = C_b^n Rz(alpha) Rx(beta); the rotation
+    dtheta^p = (d beta, sin(beta) d alpha, cos(beta) d alpha) + C_n^p omega_ie^n dt;
+    the specific force at rest f^p = C_n^p f^n (``error_forcing.py``).
+    """
+    d_a = outer_rad[k + 1] - outer_rad[k]
+    d_b = inner_rad[k + 1] - inner_rad[k]
+    a = outer_rad[k] + 0.5 * d_a
+    b = inner_rad[k] + 0.5 * d_b
+    ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
+    C_p_b[0, 0], C_p_b[0, 1], C_p_b[0, 2] = ca, -sa * cb, sa * sb
+    C_p_b[1, 0], C_p_b[1, 1], C_p_b[1, 2] = sa, ca * cb, -ca * sb
+    C_p_b[2, 0], C_p_b[2, 1], C_p_b[2, 2] = 0.0, sb, cb
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = C_b_n[i, 0] * C_p_b[0, j] + C_b_n[i, 1] * C_p_b[1, j] + C_b_n[i, 2] * C_p_b[2, j]
+    for j in range(3):
+        dth[j] = (C[0, j] * omega_ie_n[0] + C[1, j] * omega_ie_n[1] + C[2, j] * omega_ie_n[2]) * dt
+        f_p[j] = C[0, j] * f_n[0] + C[1, j] * f_n[1] + C[2, j] * f_n[2]
+    dth[0] += d_b
+    dth[1] += sb * d_a
+    dth[2] += cb * d_a
+
+
 @numba.njit(cache=True, fastmath=False)
 def error_forcing_chunk(outer_rad, inner_rad, C_b_n, omega_ie_n, f_n, sm_gyro, b_gyro,
                         sm_accel, b_accel, dt, out):
     """Sensor-error increments d(phi), d(dv) per sample interval (``error_forcing.py``).
 
-    ``outer_rad``/``inner_rad`` (n + 1,): the angles at the interval ends. Per interval, at
-    the mid angles: C_p^n = C_b^n Rz(alpha) Rx(beta); the rotation
-    dtheta^p = (d beta, sin(beta) d alpha, cos(beta) d alpha) + C_n^p omega_ie^n dt;
-    f^p = C_n^p f^n; d(phi) = -C_p^n (SM_g dtheta^p + b_g dt), d(dv) = C_p^n (SM_a f^p + b_a) dt.
+    ``outer_rad``/``inner_rad`` (n + 1,): the angles at the interval ends; geometry of
+    each interval by ``_forcing_geometry``;
+    d(phi) = -C_p^n (SM_g dtheta^p + b_g dt), d(dv) = C_p^n (SM_a f^p + b_a) dt.
     """
     C_p_b = np.empty((3, 3))
     C = np.empty((3, 3))
     dth = np.empty(3)
     f_p = np.empty(3)
-    w_p = np.empty(3)
+    e_g = np.empty(3)
+    e_a = np.empty(3)
     for k in range(out.shape[0]):
-        d_a = outer_rad[k + 1] - outer_rad[k]
-        d_b = inner_rad[k + 1] - inner_rad[k]
-        a = outer_rad[k] + 0.5 * d_a
-        b = inner_rad[k] + 0.5 * d_b
-        ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
-        C_p_b[0, 0], C_p_b[0, 1], C_p_b[0, 2] = ca, -sa * cb, sa * sb
-        C_p_b[1, 0], C_p_b[1, 1], C_p_b[1, 2] = sa, ca * cb, -ca * sb
-        C_p_b[2, 0], C_p_b[2, 1], C_p_b[2, 2] = 0.0, sb, cb
-        for i in range(3):
-            for j in range(3):
-                C[i, j] = C_b_n[i, 0] * C_p_b[0, j] + C_b_n[i, 1] * C_p_b[1, j] + C_b_n[i, 2] * C_p_b[2, j]
-        for j in range(3):
-            w_p[j] = C[0, j] * omega_ie_n[0] + C[1, j] * omega_ie_n[1] + C[2, j] * omega_ie_n[2]
-            f_p[j] = C[0, j] * f_n[0] + C[1, j] * f_n[1] + C[2, j] * f_n[2]
-        dth[0] = d_b + w_p[0] * dt
-        dth[1] = sb * d_a + w_p[1] * dt
-        dth[2] = cb * d_a + w_p[2] * dt
+        _forcing_geometry(outer_rad, inner_rad, k, C_b_n, omega_ie_n, f_n, dt, C_p_b, C, dth, f_p)
         for i in range(3):
             eg = b_gyro[i] * dt
             ea = b_accel[i]
             for j in range(3):
                 eg += sm_gyro[i, j] * dth[j]
                 ea += sm_accel[i, j] * f_p[j]
-            w_p[i] = eg          # reuse as the gyro error, platform frame
-            f_p[i] = ea * dt     # and as the accelerometer error
+            e_g[i] = eg          # the gyro error, platform frame
+            e_a[i] = ea * dt     # and the accelerometer error
         for i in range(3):
-            out[k, i] = -(C[i, 0] * w_p[0] + C[i, 1] * w_p[1] + C[i, 2] * w_p[2])
-            out[k, 3 + i] = C[i, 0] * f_p[0] + C[i, 1] * f_p[1] + C[i, 2] * f_p[2]
+            out[k, i] = -(C[i, 0] * e_g[0] + C[i, 1] * e_g[1] + C[i, 2] * e_g[2])
+            out[k, 3 + i] = C[i, 0] * e_a[0] + C[i, 1] * e_a[1] + C[i, 2] * e_a[2]
+
+
+@numba.njit(cache=True, fastmath=False)
+def error_forcing_basis_chunk(outer_rad, inner_rad, C_b_n, omega_ie_n, f_n, dt, block, rel_t, S0, S1):
+    """The forcing of each unit error term, summed per output block (``linear_batch.py``).
+
+    For sample interval k (geometry by ``_forcing_geometry``), the 24 terms in the order of
+    ``linear_batch.error_terms``: gyro bias j -> d(phi) -C[:, j] dt; gyro S+M (j, q) ->
+    -C[:, j] dtheta^p_q; accel bias j -> d(dv) C[:, j] dt; accel S+M (j, q) -> C[:, j] f^p_q dt.
+    Adds them to S0[block[k], state, term] and, times ``rel_t[k]`` (the sample's mid time
+    from the block's start), to S1: the moments ``linear.ErrorPropagator.advance`` takes.
+    """
+    C_p_b = np.empty((3, 3))
+    C = np.empty((3, 3))
+    dth = np.empty(3)
+    f_p = np.empty(3)
+    for k in range(block.shape[0]):
+        _forcing_geometry(outer_rad, inner_rad, k, C_b_n, omega_ie_n, f_n, dt, C_p_b, C, dth, f_p)
+        m, w = block[k], rel_t[k]
+        for i in range(3):
+            for j in range(3):
+                c = C[i, j]
+                S0[m, i, j] -= c * dt
+                S1[m, i, j] -= w * c * dt
+                S0[m, 3 + i, 12 + j] += c * dt
+                S1[m, 3 + i, 12 + j] += w * c * dt
+                for q in range(3):
+                    g = c * dth[q]
+                    a = c * f_p[q] * dt
+                    S0[m, i, 3 + 3 * j + q] -= g
+                    S1[m, i, 3 + 3 * j + q] -= w * g
+                    S0[m, 3 + i, 15 + 3 * j + q] += a
+                    S1[m, 3 + i, 15 + 3 * j + q] += w * a

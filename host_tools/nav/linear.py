@@ -62,14 +62,18 @@ def linear_system_matrix(lat_rad: float, height_m: float = 0.0) -> np.ndarray:
 
 
 class ErrorPropagator:
-    """x_dot = A x + u, with u given as increments per sample, output at chosen samples."""
+    """x_dot = A x + u, with u given as increments per sample, output at chosen samples.
 
-    def __init__(self, A: np.ndarray, t0: float):
+    ``shape``: of the state, ``(N_STATES,)`` or ``(N_STATES, m)`` for m forcings at once
+    (``linear_batch``: one column per unit error term).
+    """
+
+    def __init__(self, A: np.ndarray, t0: float, shape: tuple[int, ...] = (N_STATES,)):
         self.A = A
-        self.x = np.zeros(N_STATES)
+        self.x = np.zeros(shape)
         self.t_start = t0
-        self.S0 = np.zeros(N_STATES)
-        self.S1 = np.zeros(N_STATES)
+        self.S0 = np.zeros(shape)
+        self.S1 = np.zeros(shape)
         self._transitions: dict[float, np.ndarray] = {}
 
     def _transition(self, T: float) -> np.ndarray:
@@ -90,9 +94,19 @@ class ErrorPropagator:
         rel = (t_k - starts[block])[:, None] * u
         S0 = np.stack([np.bincount(block, u[:, i], n_blocks) for i in range(N_STATES)], -1)
         S1 = np.stack([np.bincount(block, rel[:, i], n_blocks) for i in range(N_STATES)], -1)
+        return self.advance(S0, S1, t_emit)
+
+    def advance(self, S0: np.ndarray, S1: np.ndarray, t_emit: np.ndarray) -> np.ndarray:
+        """Propagate over output blocks given their forcing moments; the states at ``t_emit``.
+
+        ``S0[j]``, ``S1[j]`` (shape of the state): sum of u_k and of (t_k - t_start_j) u_k over
+        block j, the samples up to output j (the last block, after the last output, stays
+        open and is carried to the next call); see the module docstring.
+        """
+        starts = np.concatenate([[self.t_start], t_emit])
         S0[0] += self.S0
         S1[0] += self.S1
-        out = np.empty((len(t_emit), N_STATES))
+        out = np.empty((len(t_emit),) + self.x.shape)
         for j, t_end in enumerate(t_emit):
             T = float(t_end - starts[j])
             self.x = self._transition(T) @ self.x + S0[j] + self.A @ (T * S0[j] - S1[j])

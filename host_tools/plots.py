@@ -2,6 +2,8 @@
 
 ``navigation_errors_figure``: horizontal position, horizontal velocity, tilt and heading
 errors over time for one or more navigation results (``host_tools.nav.NavErrors``).
+``percentile_bands_figure``: a Monte Carlo study's percentile bands of the horizontal
+position error over time, one colour per sequence.
 """
 
 from __future__ import annotations
@@ -39,6 +41,28 @@ def navigation_errors_figure(results, title: str = "Navigation errors"):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
     fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def percentile_bands_figure(time_h, bands, labels, title: str):
+    """Per row: the 5-95 % band shaded, the median solid, the 99th percentile dashed (log scale).
+
+    ``bands``: one (4, B) array per row, the 5th, 50th, 95th and 99th percentiles at ``time_h``.
+    """
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    for (p5, p50, p95, p99), label in zip(bands, labels):
+        line, = ax.plot(time_h, p50, label=f"{label[:40]} (median)")
+        ax.fill_between(time_h, p5, p95, color=line.get_color(), alpha=0.2, label="5-95 %")
+        ax.plot(time_h, p99, "--", color=line.get_color(), linewidth=0.8, label="99 %")
+    ax.set_yscale("log")
+    ax.set_xlabel("time, h")
+    ax.set_ylabel("horizontal position error, m")
+    secondary = ax.secondary_yaxis("right", functions=(lambda m: m / NMI_M, lambda n: n * NMI_M))
+    secondary.set_ylabel("nmi")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize="x-small", ncol=2)
+    ax.set_title(title, fontsize="small")
     fig.tight_layout()
     return fig
 

@@ -10,15 +10,13 @@ from pathlib import Path
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
+from host_tools.emulation.cases import MARKS_H, Case, error_at, run_cases
 from host_tools.emulation.seam import load_emulator_config
 from host_tools.exceptions import UsageError
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "compare"
 HELP = "run the emulator fixed and with each sequence on the same errors; table of position errors"
-
-MARKS_H = (1.0, 8.0, 24.0, 72.0)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

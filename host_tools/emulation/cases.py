@@ -46,6 +46,8 @@ from host_tools.traffic.decode.decoder import decode_log
 #: device clock (DeviceLink) always arrive in time.
 HOST_LAG_S = 0.2
 NAV_OUTPUT_INTERVAL_S = 10.0
+#: Marks of the position-error tables (compare, montecarlo), hours.
+MARKS_H = (1.0, 8.0, 24.0, 72.0)
 DEVICE_TIMEOUT_S = 5.0
 PROGRESS_INTERVAL_S = 1.0
 

@@ -107,7 +107,7 @@ def run(args) -> int:
     document = {"runs": spec.runs, "seed": spec.master_seed, "marks_h": list(spec.marks_h),
                 "sequences": [{"sequence": label, **s} for label, s in zip(labels, stats)]}
     lines = summary_lines(spec, labels, stats, ranking, args.errors)
-    _write_outputs(args.out, spec, labels, results, lines)
+    _write_outputs(args.out, spec, labels, results, lines, args.errors)
     if args.json:
         print(json.dumps(document, indent=1))
     else:
@@ -144,14 +144,20 @@ def summary_lines(spec, labels, stats, ranking, errors_path) -> list[str]:
     return lines
 
 
-def _write_outputs(out: Path, spec, labels, results, lines) -> None:
+def _write_outputs(out: Path, spec, labels, results, lines, errors_path) -> None:
+    """results.npz, summary.md and bands.png, each replacing an earlier one only when written."""
+    from host_tools.outputs import OutputSet
     from host_tools.plots import percentile_bands_figure, save_figure
 
     times_s = band_times_s(spec.duration_s)
-    tmp = out / "results.tmp.npz"
-    np.savez(tmp, labels=np.array(labels), marks_h=np.array(spec.marks_h), band_time_s=times_s, **results)
-    tmp.replace(out / "results.npz")
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
-    bands = [band_percentiles(results["band_m"][r]) for r in range(len(labels))]
-    save_figure(percentile_bands_figure(times_s / 3600.0, bands, labels,
-                                        f"horizontal position error, {describe(spec)}"), out / "bands.png")
+    paths = {name: out / name for name in ("results.npz", "summary.md", "bands.png")}
+    with OutputSet(inputs=[errors_path]) as outputs:
+        for path in paths.values():
+            outputs.add(path, "--out")
+        np.savez(outputs.temporary(paths["results.npz"]), labels=np.array(labels), marks_h=np.array(spec.marks_h),
+                 band_time_s=times_s, **results)
+        outputs.temporary(paths["summary.md"]).write_text("\n".join(lines) + "\n")
+        bands = [band_percentiles(results["band_m"][r]) for r in range(len(labels))]
+        save_figure(percentile_bands_figure(times_s / 3600.0, bands, labels,
+                                            f"horizontal position error, {describe(spec)}"),
+                    outputs.temporary(paths["bands.png"]))

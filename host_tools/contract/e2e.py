@@ -9,7 +9,7 @@ rule; the DBC is the only thing the two share):
   little-endian) = CRC-16/CCITT-FALSE over the two ID bytes, then payload bytes
   2..L-1;
 - ``Counter`` increments by one per frame of the same message and wraps at its
-  bit width;
+  bit width (how a receiver judges it: :class:`CounterCheck`, the AUTOSAR E2E evaluation);
 - the sequence-upload checksum is CRC-16/CCITT-FALSE over the motion codes, one
   byte each, in step order.
 
@@ -20,6 +20,7 @@ Every CRC is computed by ``crccheck``; the vectorised :func:`batch_frame_crc` us
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -118,20 +119,72 @@ def batch_crc_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     return batch_stored_crc(payloads) == batch_frame_crc(frame_id, payloads)
 
 
-def counter_errors(counters: np.ndarray, modulus: int, previous: int | None = None) -> np.ndarray:
-    """Bool mask: frames whose counter is not the previous frame's + 1 (mod ``modulus``).
+@dataclass(frozen=True)
+class CounterCheck:
+    """The counter-continuity verdict of one message's intact frames, in order (AUTOSAR E2E).
 
-    ``previous`` is the counter of the frame before ``counters[0]`` (the last frame of
-    the previous chunk); without it the first frame is never flagged.
+    The one rule of the host (``decode`` and ``inspect`` both use it; docs/decoding.md):
+    only frames of the right length whose Crc passes take part, each compared with the
+    last *intact* frame before it (a corrupt frame has no trustworthy Counter, so it keeps
+    no slot: the AUTOSAR E2E receiver's "WRONGCRC" leaves its reference counter alone).
+    With ``delta`` = (Counter - previous Counter) mod 2^bits:
+
+    - 1: in sequence ("OK");
+    - 0: the same frame again ("REPEATED", a stale repetition);
+    - 2 .. 2^bits / 2: ``delta - 1`` frames missing before it, corrupt ones among them
+      ("OKSOMELOST");
+    - any other: out of sequence ("WRONGSEQUENCE"), no count of missing frames.
+
+    Every delta but 1 is a counter error. The first frame of a stream (no ``previous``)
+    is taken as in sequence.
+
+    Attributes
+    ----------
+    delta : ndarray of int64
+        (Counter - previous Counter) mod ``modulus`` per frame.
+    modulus : int
+        2^bits of the Counter signal.
+    """
+
+    delta: np.ndarray
+    modulus: int
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Bool mask: a Counter that is not the previous one + 1."""
+        return self.delta != 1
+
+    @property
+    def repeated(self) -> np.ndarray:
+        """Bool mask: the previous Counter again."""
+        return self.delta == 0
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Frames missing just before each frame (0 unless 2 <= delta <= modulus / 2)."""
+        jump = (self.delta >= 2) & (self.delta <= self.modulus // 2)
+        return np.where(jump, self.delta - 1, 0)
+
+
+def check_counters(counters: np.ndarray, modulus: int, previous: int | None = None) -> CounterCheck:
+    """Apply the counter rule (:class:`CounterCheck`) to the Counters of consecutive intact frames.
+
+    Parameters
+    ----------
+    counters : array_like of int
+        The Counter of each intact frame of one message, in arrival order.
+    modulus : int
+        2^bits of the Counter signal.
+    previous : int, optional
+        Counter of the last intact frame before ``counters[0]`` (the previous chunk's);
+        without it the first frame is in sequence.
     """
     counters = np.asarray(counters, dtype=np.int64)
-    errors = np.zeros(counters.shape, dtype=bool)
-    if counters.size == 0:
-        return errors
-    errors[1:] = counters[1:] != (counters[:-1] + 1) % modulus
-    if previous is not None:
-        errors[0] = counters[0] != (previous + 1) % modulus
-    return errors
+    before = np.empty_like(counters)
+    if counters.size:
+        before[1:] = counters[:-1]
+        before[0] = counters[0] - 1 if previous is None else previous
+    return CounterCheck((counters - before) % modulus, modulus)
 
 
 def upload_checksum(motion_codes: Sequence[int]) -> int:

@@ -15,10 +15,12 @@ Definitions (per message of the DBC):
   |period - mean period| (the periods go into log-spaced histogram bins, 0.23 %
   wide, so the percentile is exact to that);
 - *corrupt*: frames with a wrong length or a Crc that fails the DBC's rule;
-- *counter errors*: intact frames whose Counter is not the previous one + 1 (mod
-  2^bits); a corrupt frame takes its slot, so it is not also counted as lost;
-- *lost*: frames missing by the counter (a jump of k > 1 is k - 1 lost frames, for
-  jumps up to half the counter's range; beyond that it is only a counter error);
+- *counter errors*: intact frames whose Counter is not the previous intact one + 1
+  (mod 2^bits), the rule ``decode`` applies too (``host_tools.contract.e2e.CounterCheck``,
+  AUTOSAR E2E): a corrupt frame keeps no slot;
+- *lost*: frames missing from the intact stream by the counter (a jump of k > 1 is
+  k - 1 lost frames, for jumps up to half the counter's range; beyond that it is only a
+  counter error), so a corrupt frame between two intact ones is counted as lost too;
 - *gaps*: the number of places where frames were lost;
 - *bus load*: the bus time of every frame seen, worst-case bit stuffing counted
   (``host_tools.traffic.busload.frame_time_s``), over the span of the timestamps; compared
@@ -35,7 +37,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from host_tools.contract.e2e import batch_crc_ok
+from host_tools.contract.e2e import batch_crc_ok, check_counters
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
 
@@ -109,34 +111,17 @@ class MessageStats:
         self._period_hist += np.histogram(clipped, bins=_PERIOD_EDGES_S)[0]
 
     def add_counters(self, counters: np.ndarray, intact: np.ndarray) -> None:
-        """Fold the Counter values of consecutive frames (corrupt ones take their slot)."""
-        m = self.counter_modulus
-        counters = counters.astype(np.int64)
-        good = np.flatnonzero(intact)
-        if good.size == 0:
-            if self._prev_counter is not None:
-                self._prev_counter = (self._prev_counter + counters.size) % m
+        """Fold the Counter values of consecutive frames by the counter rule
+        (:class:`~host_tools.contract.e2e.CounterCheck`: intact frames only)."""
+        counters = np.asarray(counters, dtype=np.int64)[np.asarray(intact, dtype=bool)]
+        if counters.size == 0:
             return
-        # a corrupt frame's counter is taken as the one expected in its slot
-        index = np.arange(counters.size)
-        last_good = np.maximum.accumulate(np.where(intact, index, -1))
-        expected = counters.copy()
-        after = last_good >= 0
-        expected[after] = (counters[last_good[after]] + index[after] - last_good[after]) % m
-        if self._prev_counter is None:
-            expected = expected[good[0]:]   # nothing to place the corrupt frames before the first intact one
-            sequence = expected
-        else:
-            head = ~after
-            expected[head] = (self._prev_counter + index[head] + 1) % m
-            sequence = np.concatenate(([self._prev_counter], expected))
-        step = np.diff(sequence) % m
-        bad = step != 1
-        self.counter_errors += int(bad.sum())
-        jumps = step[bad & (step > 1) & (step <= m // 2)]
-        self.lost += int((jumps - 1).sum())
-        self.gaps += int(jumps.size)
-        self._prev_counter = int(expected[-1])
+        check = check_counters(counters, self.counter_modulus, previous=self._prev_counter)
+        missing = check.missing
+        self.counter_errors += int(np.count_nonzero(check.errors))
+        self.lost += int(missing.sum())
+        self.gaps += int(np.count_nonzero(missing))
+        self._prev_counter = int(counters[-1])
 
 
 @dataclass

@@ -7,12 +7,13 @@ numpy (``host_tools.contract.e2e``, ``host_tools.contract.layouts``), and every 
 is appended to a spool file on disk; the output is assembled from the spool files at
 the end, block by block.
 
-Integrity rule per message (the DBC's E2E rule, AUTOSAR-E2E-style evaluation):
-a frame of a known ID with the wrong length, or whose Crc fails, is excluded and
-counted (``length_errors``, ``crc_errors``). Among the frames that pass, a Counter
-that is not the previous one + 1 (mod its width) is a ``counter_errors`` event; a
-repeated Counter (the same value again) is excluded as a stale repetition, any other
-jump (frames lost in between) keeps the frame, whose CRC proves it intact.
+Integrity rule per message (the DBC's E2E rule; the counter rule is
+``host_tools.contract.e2e.CounterCheck``, the one ``inspect`` uses too): a frame of a
+known ID with the wrong length, or whose Crc fails, is excluded and counted
+(``length_errors``, ``crc_errors``). Among the frames that pass, a Counter that is not
+the previous intact one + 1 (mod its width) is a ``counter_errors`` event; a repeated
+Counter (the same value again) is excluded as a stale repetition, any other jump
+(frames lost or corrupt in between) keeps the frame, whose CRC proves it intact.
 
 IMU reassembly:
 
@@ -48,7 +49,7 @@ import numpy as np
 
 from host_tools.canbus.logs import LogReadError, read_log
 from host_tools.contract.dbc import load_database
-from host_tools.contract.e2e import batch_crc_ok, counter_errors
+from host_tools.contract.e2e import batch_crc_ok, check_counters
 from host_tools.contract.layouts import MessageLayout, database_layouts
 from host_tools.exceptions import CommandError, UsageError
 
@@ -455,14 +456,11 @@ class LogDecoder:
         counter = counter_signal.decode(payloads)
         state = self.state[layout.name]
         modulus = 1 << counter_signal.length
-        errors = counter_errors(counter, modulus, previous=state.last_counter)
-        repeated = np.zeros_like(errors)
+        check = check_counters(counter, modulus, previous=state.last_counter)
+        repeated = check.repeated
         if counter.size:
-            previous = np.concatenate([[counter[0] - 1 if state.last_counter is None else state.last_counter],
-                                       counter[:-1]])
-            repeated = counter == previous
             state.last_counter = int(counter[-1])
-        counts.counter_errors += int(np.count_nonzero(errors))
+        counts.counter_errors += int(np.count_nonzero(check.errors))
         counts.repeated += int(np.count_nonzero(repeated))
         keep = ~repeated
         counts.kept += int(np.count_nonzero(keep))

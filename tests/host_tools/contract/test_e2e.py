@@ -11,7 +11,7 @@ from host_tools.contract.dbc import load_database
 from host_tools.contract.e2e import (
     batch_crc_ok,
     batch_frame_crc,
-    counter_errors,
+    check_counters,
     crc_ok,
     frame_crc,
     seal,
@@ -95,11 +95,22 @@ def test_batch_crc_ok_on_sealed_frames():
 
 def test_counter_errors_with_wrap_and_previous_chunk():
     counters = np.array([14, 15, 0, 1, 3, 4, 4])
-    assert counter_errors(counters, 16).tolist() == [False, False, False, False, True, False, True]
-    assert counter_errors(counters, 16, previous=13).tolist()[0] is False
-    assert counter_errors(counters, 16, previous=12).tolist()[0] is True
-    assert counter_errors(np.array([], dtype=np.int64), 16).tolist() == []
-    assert counter_errors(np.array([4095, 0]), 4096).tolist() == [False, False]
+    assert check_counters(counters, 16).errors.tolist() == [False, False, False, False, True, False, True]
+    assert check_counters(counters, 16, previous=13).errors.tolist()[0] is False
+    assert check_counters(counters, 16, previous=12).errors.tolist()[0] is True
+    assert check_counters(np.array([], dtype=np.int64), 16).errors.tolist() == []
+    assert check_counters(np.array([4095, 0]), 4096).errors.tolist() == [False, False]
+
+
+def test_counter_rule_ok_repeated_some_lost_and_wrong_sequence():
+    """AUTOSAR E2E evaluation: delta 1 OK, 0 REPEATED, 2..m/2 OKSOMELOST (delta - 1 missing),
+    beyond that WRONGSEQUENCE (an error, no missing count)."""
+    check = check_counters(np.array([5, 6, 6, 9, 2, 3]), 16, previous=4)
+    assert check.delta.tolist() == [1, 1, 0, 3, 9, 1]
+    assert check.repeated.tolist() == [False, False, True, False, False, False]
+    assert check.errors.tolist() == [False, False, True, True, True, False]
+    assert check.missing.tolist() == [0, 0, 0, 2, 0, 0]
+    assert check_counters(np.array([0, 8]), 16).missing.tolist() == [0, 7]      # m / 2 is still a loss
 
 
 def test_upload_checksum_is_crc16_over_one_byte_per_code():

@@ -8,9 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from host_tools.canbus.logs import LogRecorder
+from host_tools.canbus.logs import LogRecorder, read_log
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
+from host_tools.traffic.decode.decoder import decode_log
 from host_tools.traffic.inspect import TrafficStats
 from tests.helpers.synth_frames import encoded_frame, imu_stream
 
@@ -31,7 +32,7 @@ def test_counts_lost_corrupt_wrong_length_and_unknown_ids():
     del frames[10:13]                     # three lost in a row: one gap
     _corrupt(frames[20])
     short = can.Message(arbitration_id=0x100, data=bytes(5), is_extended_id=False, timestamp=frames[25].timestamp)
-    frames[25] = short                    # wrong length: corrupt, takes its slot
+    frames[25] = short                    # wrong length: corrupt, missing from the intact stream
     frames.insert(5, can.Message(arbitration_id=0x7FF, data=b"\x01", is_extended_id=False, timestamp=0.51))
     frames.insert(6, can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=True, timestamp=0.52))
     stats = TrafficStats(load_database(), chunk_frames=7)
@@ -39,7 +40,9 @@ def test_counts_lost_corrupt_wrong_length_and_unknown_ids():
         stats(msg)
     report = stats.report()
     status = report.by_name("DeviceStatus")
-    assert (status.frames, status.corrupt, status.lost, status.gaps, status.counter_errors) == (36, 2, 4, 2, 2)
+    # the counter rule (contract.e2e.CounterCheck): a corrupt frame keeps no slot, so the two
+    # corrupt frames are lost from the intact stream too: 1 + 3 + 2 lost in 4 gaps
+    assert (status.frames, status.corrupt, status.lost, status.gaps, status.counter_errors) == (36, 2, 6, 4, 4)
     assert report.unknown == {0x7FF: 1, 0x100: 1}
     assert "0x7FF (1 frames)" in report.format_unknown()
     assert status.rate_hz == pytest.approx(35 / 3.9)
@@ -71,8 +74,8 @@ def test_lost_and_corrupt_counts_are_exact_and_do_not_depend_on_the_chunk_size(d
     frames_, corrupt, lost, gaps, _, _, _ = figures[0]
     seen = "".join(fate)[: "".join(fate).rindex("k") + 1]   # drops after the last intact frame cannot be seen
     assert corrupt == fate.count("c")
-    assert lost == seen.count("d")
-    runs = len([r for r in seen.split("k") if "d" in r])
+    assert lost == seen.count("d") + seen.count("c")   # a corrupt frame keeps no slot (CounterCheck)
+    runs = len([r for r in seen.split("k") if r])
     assert gaps <= runs
 
 
@@ -165,3 +168,37 @@ def test_bus_load_counts_worst_case_frames_over_the_span():
     assert report.measured_load() == pytest.approx(809 * 135 / 500_000, rel=0.01)
     text = "\n".join(report.format_load())
     assert "DBC budget" in text and "per second of device time" not in text
+
+
+def test_decode_and_inspect_count_the_same_counter_errors_on_the_same_log(tmp_path):
+    """One counter rule (contract.e2e.CounterCheck) for both reports: corrupt, lost and
+    repeated frames give the same counter errors per message in decode and inspect."""
+    rng = np.random.default_rng(5)
+    frames = []
+    for msg in imu_stream(600, "classic", sync_every=20):
+        r = rng.random()
+        if r < 0.03:
+            continue                                   # lost
+        if r < 0.06:
+            _corrupt(msg)
+        frames.append(msg)
+        if r > 0.98:
+            frames.append(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                      data=bytes(msg.data), is_extended_id=False))   # repeated
+    log = tmp_path / "damaged.asc"
+    with can.Logger(str(log)) as writer:
+        for msg in frames:
+            writer.on_message_received(msg)
+    db = load_database()
+    summary = decode_log(log, tmp_path / "damaged.npz", db)
+    stats = TrafficStats(db, chunk_frames=97)
+    for msg in read_log(log):
+        stats(msg)
+    report = stats.report()
+    compared = 0
+    for name, counts in summary.integrity.items():
+        if counts.frames:
+            m = report.by_name(name)
+            assert (m.counter_errors, m.corrupt) == (counts.counter_errors, counts.crc_errors + counts.length_errors), name
+            compared += counts.counter_errors
+    assert compared > 20

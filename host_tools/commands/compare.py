@@ -18,6 +18,7 @@ from host_tools.sequences.motions import resolve_sequence
 NAME = "compare"
 HELP = "run the emulator fixed and with each sequence on the same errors; table of position errors"
 
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--errors", required=True, metavar="FILE",
                         help="the emulator's TOML (docs/config.md): sensor errors, site, gimbal rate and dwell")

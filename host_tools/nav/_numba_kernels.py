@@ -239,3 +239,40 @@ def error_forcing_basis_chunk(outer_rad, inner_rad, C_b_n, omega_ie_n, f_n, dt, 
                     S1[m, i, 3 + 3 * j + q] -= w * g
                     S0[m, 3 + i, 15 + 3 * j + q] += a
                     S1[m, 3 + i, 15 + 3 * j + q] += w * a
+
+
+@numba.njit(cache=True, fastmath=False)
+def inertial_chunk(dtheta, dvel, C, prev, out_V):
+    """The platform's attitude and velocity change in the inertial frame of its start (p0), in place.
+
+    Per sample, with the coning and sculling terms of :func:`strapdown_chunk` and no
+    navigation-frame rotation: ``V += C_{k-1} dv_sf``, ``C_k = C_{k-1} R(alpha)``;
+    ``out_V[k]`` = the integral of the specific force in p0 up to sample k's end
+    (inertial-frame coarse alignment, ``align.py``).
+    """
+    R_a = np.empty((3, 3))
+    T = np.empty((3, 3))
+    px, py, pz, qx, qy, qz = prev[0], prev[1], prev[2], prev[3], prev[4], prev[5]
+    vx, vy, vz = 0.0, 0.0, 0.0
+    for k in range(dtheta.shape[0]):
+        ax, ay, az = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
+        bx, by, bz = dvel[k, 0], dvel[k, 1], dvel[k, 2]
+        rx = ax + (py * az - pz * ay) / 12.0
+        ry = ay + (pz * ax - px * az) / 12.0
+        rz = az + (px * ay - py * ax) / 12.0
+        ux = bx + 0.5 * (ay * bz - az * by) + ((py * bz - pz * by) + (qy * az - qz * ay)) / 12.0
+        uy = by + 0.5 * (az * bx - ax * bz) + ((pz * bx - px * bz) + (qz * ax - qx * az)) / 12.0
+        uz = bz + 0.5 * (ax * by - ay * bx) + ((px * by - py * bx) + (qx * ay - qy * ax)) / 12.0
+        vx += C[0, 0] * ux + C[0, 1] * uy + C[0, 2] * uz
+        vy += C[1, 0] * ux + C[1, 1] * uy + C[1, 2] * uz
+        vz += C[2, 0] * ux + C[2, 1] * uy + C[2, 2] * uz
+        out_V[k, 0], out_V[k, 1], out_V[k, 2] = vx, vy, vz
+        _rotvec_to_dcm(rx, ry, rz, R_a)
+        for i in range(3):
+            for j in range(3):
+                T[i, j] = C[i, 0] * R_a[0, j] + C[i, 1] * R_a[1, j] + C[i, 2] * R_a[2, j]
+        for i in range(3):
+            for j in range(3):
+                C[i, j] = T[i, j]
+        px, py, pz, qx, qy, qz = ax, ay, az, bx, by, bz
+    prev[0], prev[1], prev[2], prev[3], prev[4], prev[5] = px, py, pz, qx, qy, qz

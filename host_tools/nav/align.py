@@ -42,7 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from host_tools.earth import OMEGA_IE_RAD_S, dcm_platform_to_body, hpr_from_dcm_deg, normal_gravity, omega_ie_n
 from host_tools.exceptions import UsageError
-from host_tools.nav._numba_kernels import strapdown_chunk
+from host_tools.nav._numba_kernels import inertial_chunk, strapdown_chunk
 from host_tools.nav.inputs import ImuStream, sample_time_s
 
 METHODS = ("analytic", "kalman")
@@ -50,6 +50,9 @@ METHODS = ("analytic", "kalman")
 STATIC_MAX_BODY_RATE_RAD_S = 10.0 * OMEGA_IE_RAD_S
 #: Nor one whose mean specific force departs from normal gravity by more than this (m/s^2, 2 mg).
 STATIC_MAX_FORCE_ERROR_MPS2 = 2e-3 * 9.80665
+#: A base whose 1-s mean rates depart from their mean by more than this sways (rad/s, 0.01 deg/s):
+#: the analytic alignment then works in the inertial frame (``inertial_frame_attitude``).
+SWAY_RATE_RAD_S = np.radians(0.01)
 #: Shortest dwell used by the analytic alignment, s.
 MIN_DWELL_S = 1.0
 #: Kalman step (prediction and zero-velocity update), s.
@@ -121,7 +124,9 @@ def _window(stream: ImuStream, window_s: float) -> _Window:
 
 
 def _dwells(w: _Window) -> list[tuple[np.ndarray, float, np.ndarray, np.ndarray]]:
-    """(C_p^b, duration s, mean rate rad/s, mean specific force m/s^2) per gimbal attitude.
+    """(C_p^b, duration s, mean rate rad/s, mean specific force m/s^2, mean of |specific force|
+    m/s^2, sway rad/s) per gimbal attitude; sway: the largest departure of a 1-s mean rate
+    from the mean (the base's motion; on a static base only noise).
 
     A sample is at rest when its encoder angles equal the previous sample's (the first
     sample: the next one's); the samples at rest are grouped by attitude (angles mod 2 pi).
@@ -137,8 +142,13 @@ def _dwells(w: _Window) -> list[tuple[np.ndarray, float, np.ndarray, np.ndarray]
         duration = sel.sum() * w.dt
         if duration < MIN_DWELL_S:
             continue
+        rates = w.dtheta[sel] / w.dt
+        per_s = max(1, int(round(1.0 / w.dt)))
+        blocks = rates[: len(rates) // per_s * per_s].reshape(-1, per_s, 3).mean(axis=1)
+        sway = float(np.sqrt(((blocks - blocks.mean(0)) ** 2).sum(1)).max()) if len(blocks) > 1 else 0.0
         groups.append((dcm_platform_to_body(k[0], k[1]), duration,
-                       w.dtheta[sel].sum(0) / duration, w.dvel[sel].sum(0) / duration))
+                       w.dtheta[sel].sum(0) / duration, w.dvel[sel].sum(0) / duration,
+                       float(np.linalg.norm(w.dvel[sel], axis=1).mean() / w.dt), sway))
     return groups
 
 
@@ -159,15 +169,47 @@ def _check_static(groups, window_s: float, gravity: float) -> None:
                          f"in the first {window_s:g} s")
     total = sum(g[1] for g in groups)
     w_b = sum(g[0] @ g[2] * g[1] for g in groups) / total
-    f_b = [g[0] @ g[3] for g in groups]
     rate = np.linalg.norm(w_b)
     if rate > STATIC_MAX_BODY_RATE_RAD_S:
         raise UsageError(f"no static data at the start: the body turns at {np.degrees(rate) * 3600:.0f} deg/h "
                          f"over the first {window_s:g} s (static: below {np.degrees(STATIC_MAX_BODY_RATE_RAD_S) * 3600:.0f})")
-    worst = max(abs(np.linalg.norm(f) - gravity) for f in f_b)
+    worst = max(abs(g[4] - gravity) for g in groups)     # |f| per sample: a swaying base stays near g
     if worst > STATIC_MAX_FORCE_ERROR_MPS2:
         raise UsageError(f"no static data at the start: the specific force departs from gravity by "
                          f"{worst / 9.80665e-3:.1f} mg in the first {window_s:g} s (static: below 2 mg)")
+
+
+def inertial_frame_attitude(w: _Window, latitude_rad: float, gravity: float, window_s: float) -> np.ndarray:
+    """C_p^n at the window's start by inertial-frame coarse alignment (a swaying, moored base).
+
+    The gyros carry the platform's attitude from its start frame p0 (``C_p^p0``, coning
+    included) and the specific force is integrated there, ``V^p0(t)``; in the navigation
+    frame frozen at the start, n0, gravity's specific force turns with the earth,
+    ``V^n0(t) = f S + (u x f)(1 - cos W t) / W + u (u . f)(t - S)``, ``S = sin(W t) / W``,
+    ``u = (0, cos L, sin L)``, ``f = (0, 0, g)``. ``C_p0^n0`` solves Wahba's problem over
+    one epoch a second (SVD; Markley 1988); sway and heave average out of the integrals.
+    Refused when the fit leaves more than 2 m/s: the base was not at rest.
+    """
+    C = np.eye(3)
+    prev = np.zeros(6)
+    V_p = np.empty((len(w.counter), 3))
+    inertial_chunk(w.dtheta, w.dvel, C, prev, V_p)
+    t = np.arange(1, len(w.counter) + 1) * w.dt
+    every = max(1, int(round(1.0 / w.dt)))
+    t, V_p = t[every - 1::every], V_p[every - 1::every]
+    W = OMEGA_IE_RAD_S
+    u = np.array([0.0, np.cos(latitude_rad), np.sin(latitude_rad)])
+    f = np.array([0.0, 0.0, gravity])
+    S = np.sin(W * t) / W
+    V_n = (f[None] * S[:, None] + np.cross(u, f)[None] * ((1 - np.cos(W * t)) / W)[:, None]
+           + u[None] * (u @ f) * (t - S)[:, None])
+    U, _, Vt = np.linalg.svd(V_n.T @ V_p)
+    C_p0_n0 = U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
+    misfit = float(np.linalg.norm(V_n - V_p @ C_p0_n0.T, axis=1).max())
+    if misfit > 2.0:
+        raise UsageError(f"no static data at the start: the velocity changes by {misfit:.1f} m/s in the first "
+                         f"{window_s:g} s (a moored base: below 2)")
+    return C_p0_n0
 
 
 def analytic_body_attitude(groups, latitude_rad: float, gravity: float):
@@ -210,9 +252,21 @@ class KalmanFilter:
         self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
 
 
-def _fine_align(w: _Window, C_b_n0: np.ndarray, latitude_rad: float, height_m: float, gravity: float,
+def _carry(w: _Window, C_p_n0: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
+    """The attitude C_p^n carried by the strapdown mechanization from the window's start to its end."""
+    C = np.ascontiguousarray(C_p_n0.copy())
+    emit = np.zeros(len(w.counter) - 1, bool)
+    emit[-1] = True
+    strapdown_chunk(np.ascontiguousarray(w.dtheta[1:]), np.ascontiguousarray(w.dvel[1:]), emit, w.dt, C,
+                    np.zeros(3), np.array([latitude_rad, 0.0, height_m]),
+                    np.concatenate([w.dtheta[0], w.dvel[0]]), np.empty((1, 3, 3)), np.empty((1, 3)),
+                    np.empty((1, 3)))
+    return C
+
+
+def _fine_align(w: _Window, C_p_n0: np.ndarray, latitude_rad: float, height_m: float, gravity: float,
                 errors=None):
-    """Zero-velocity Kalman alignment over the window from ``C_b_n0`` (see the module docstring).
+    """Zero-velocity Kalman alignment over the window from ``C_p_n0`` (see the module docstring).
 
     Returns (C_p^n at the end of the window, gyro bias, accel bias), biases in platform axes.
     """
@@ -228,7 +282,7 @@ def _fine_align(w: _Window, C_b_n0: np.ndarray, latitude_rad: float, height_m: f
     H[0, 3] = H[1, 4] = 1.0
     W = omega_ie_n(latitude_rad)
     Wx = np.array([[0, -W[2], W[1]], [W[2], 0, -W[0]], [-W[1], W[0], 0]])
-    C = np.ascontiguousarray(C_b_n0 @ dcm_platform_to_body(w.outer_rad[0], w.inner_rad[0]))
+    C = np.ascontiguousarray(C_p_n0.copy())
     vel = np.zeros(3)
     pos0 = np.array([latitude_rad, 0.0, height_m])
     prev = np.concatenate([w.dtheta[0], w.dvel[0]])
@@ -283,16 +337,34 @@ def align(stream: ImuStream, window_s: float, method: str, latitude_rad: float, 
     w = _window(stream, window_s)
     gravity = float(normal_gravity(latitude_rad, height_m))
     groups = _dwells(w)
-    _check_static(groups, window_s, gravity)
-    C_b_n, b_g, b_a, separated = analytic_body_attitude(groups, latitude_rad, gravity)
-    notes = [f"{len(groups)} attitude(s) at rest in the window"
-             + ("; sensor biases separated from the attitude by least squares" if separated else
-                "; one attitude or too few to separate the biases: they are absorbed into the attitude")]
+    C_p_b_start = dcm_platform_to_body(w.outer_rad[0], w.inner_rad[0])
     C_p_b_end = dcm_platform_to_body(w.outer_rad[-1], w.inner_rad[-1])
-    if method == "analytic":
-        C_p_n = C_b_n @ C_p_b_end
+    try:
+        _check_static(groups, window_s, gravity)
+        swaying = any(g[5] > SWAY_RATE_RAD_S for g in groups)
+    except UsageError as exc:
+        if not groups or "turns" not in str(exc):
+            raise
+        swaying = True
+    if not swaying:
+        C_b_n, b_g, b_a, separated = analytic_body_attitude(groups, latitude_rad, gravity)
+        C_p_n_start = C_b_n @ C_p_b_start
+        notes = [f"static base: {len(groups)} attitude(s) at rest in the window"
+                 + ("; sensor biases separated from the attitude by least squares" if separated else
+                    "; one attitude or too few to separate the biases: they are absorbed into the attitude")]
     else:
-        C_p_n, b_g, b_a = _fine_align(w, C_b_n, latitude_rad, height_m, gravity, errors)
+        C_p_n_start = inertial_frame_attitude(w, latitude_rad, gravity, window_s)
+        b_g = b_a = None
+        notes = ["swaying base (the body turns): inertial-frame coarse alignment (gyro-carried attitude, "
+                 "gravity's rotation with the earth)"]
+    if method == "analytic":
+        if not swaying:
+            C_p_n = C_b_n @ C_p_b_end
+        else:
+            C_p_n = _carry(w, C_p_n_start, latitude_rad, height_m)
+            C_b_n = C_p_n @ C_p_b_end.T
+    else:
+        C_p_n, b_g, b_a = _fine_align(w, C_p_n_start, latitude_rad, height_m, gravity, errors)
         C_b_n = C_p_n @ C_p_b_end.T
         notes.append("zero-velocity Kalman filter over the window, from the analytic attitude at its start")
     return Alignment(method, float(window_s), float(sample_time_s(w.counter[-1], stream.rate_hz)),

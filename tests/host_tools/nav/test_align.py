@@ -125,7 +125,7 @@ def test_a_window_longer_than_the_log_and_a_moving_start_are_refused(fixed):
     tables = dict(TABLES, vehicle={"motion": "profile", "speed_mps": 8.0,
                                    "legs": [{"duration_s": 100.0, "turn_rate_dps": 2.0}]})
     _, moving = _stream_arrays(None, 70.0, tables)
-    with pytest.raises(UsageError, match=r"no static data at the start: the body turns at 71\d\d deg/h"):
+    with pytest.raises(UsageError, match=r"no static data at the start: the velocity changes by \d+\.\d m/s in the first 60 s"):
         align(stream_from_arrays(moving), 60.0, "analytic", errors.site.latitude_rad)
 
 

@@ -5,7 +5,7 @@
 * ``linear``: the full linearised local-level error dynamics (earth rate, transport
   rate, Schuler coupling), driven the same way;
 * ``strapdown``: the full nonlinear mechanization of the measured increments, compared
-  with the truth.
+  with the truth, from the true attitude or a self-alignment (``align.py``).
 
 All three return :class:`NavErrors` on the same time grid (the decimated output
 samples), so they can be compared sample by sample. Conventions: ENU navigation frame,

@@ -126,7 +126,7 @@ def summary_lines(spec, labels, stats, ranking, errors_path) -> list[str]:
              "", "| sequence | mark | p50 | p95 | p99 | CEP |", "|---|---|---|---|---|---|"]
     for label, s in zip(labels, stats):
         for j, h in enumerate(spec.marks_h):
-            lines.append(f"| {label} | {h:g} h | {m(s['p50_m'][j])} | {m(s['p95_m'][j])} | "
+            lines.append(f"| {label} | {format_duration(h * 3600.0)} | {m(s['p50_m'][j])} | {m(s['p95_m'][j])} | "
                          f"{m(s['p99_m'][j])} | {m(s['cep50_m'][j])} |")
     lines += ["", f"ranking by the 95th percentile of the maximum horizontal error over "
                   f"{format_duration(spec.duration_s)} ({CONFIDENCE:.0%} paired bootstrap interval, "

@@ -37,12 +37,14 @@ import json
 import logging
 import os
 import sys
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from host_tools.durations import format_duration
 from host_tools.emulation import seam
 from host_tools.emulation.cases import MARKS_H, NAV_OUTPUT_INTERVAL_S
 from host_tools.exceptions import CommandError, UsageError
@@ -335,7 +337,7 @@ def dask_client(scheduler: str | None, workers: int | None, log):
                 client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
             except TimeoutError:
                 raise UsageError(f"--scheduler {scheduler}: the scheduler has no workers") from None
-            n = len(client.scheduler_info().get("workers", {}))
+            n = len(client.nthreads())
             log(f"dask: scheduler {scheduler}, {n} worker(s); dashboard {client.dashboard_link or 'none'}")
             yield client
         finally:
@@ -387,6 +389,7 @@ def run_study(spec: StudySpec, out_dir: Path, *, resume: bool = False, scheduler
             study = hashlib.sha256(json.dumps(spec.manifest()).encode()).hexdigest()[:16]
             futures = {client.submit(compute_task, spec_future, t, key=f"rins-mc-{study}-{t.key}",
                                      pure=False, retries=1): t for t in todo}
+            started = time.perf_counter()
             with tqdm(total=len(todo), unit="task", desc="Monte Carlo", disable=not progress,
                       file=sys.stderr) as bar:
                 for future in as_completed(futures):
@@ -399,11 +402,13 @@ def run_study(spec: StudySpec, out_dir: Path, *, resume: bool = False, scheduler
                     store.write(futures[future], arrays)
                     future.release()
                     bar.update(1)
+            n_workers = len(client.nthreads())
+            log(f"computed {len(todo)} tasks in {time.perf_counter() - started:.2f} s on {n_workers} worker(s)")
     return store.load(spec)
 
 
 def describe(spec: StudySpec) -> str:
     """One line naming the study."""
-    hours = spec.duration_s / 3600.0
-    return (f"{spec.runs} runs x {len(spec.rows)} rows, {spec.model} model, {hours:g} h at {spec.rate_hz} Hz, "
+    return (f"{spec.runs} runs x {len(spec.rows)} rows, {spec.model} model, {format_duration(spec.duration_s)} "
+            f"at {spec.rate_hz} Hz, "
             f"master seed {spec.master_seed}")

@@ -98,7 +98,6 @@ def run(args) -> int:
     sequences = _sequences(args, nominal_gimbal_and_site(load_error_distributions(args.errors)))
     spec = make_spec(args.errors, sequences, runs=args.runs, seed=args.seed, duration_s=duration_s,
                      rate_hz=args.imu_rate, model=args.model)
-    print(f"Monte Carlo: {describe(spec)}", file=sys.stderr, flush=True)
     results = run_study(spec, args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers,
                         progress=sys.stderr.isatty())
     labels = [row.label for row in spec.rows]
@@ -119,7 +118,7 @@ def run(args) -> int:
 def summary_lines(spec, labels, stats, ranking, errors_path) -> list[str]:
     """The Markdown report: percentiles per mark and row, then the ranking."""
     def m(x: float) -> str:
-        return f"{x:,.0f}" if x >= 100 else f"{x:.3g}"
+        return f"{x:,.0f}" if 100 <= x < 1e7 else f"{x:.3g}"
 
     lines = [f"Monte Carlo: {describe(spec)}, errors {errors_path}",
              "horizontal position error over the runs, m (CEP about the truth; it equals p50, docs/montecarlo.md)",
@@ -133,7 +132,7 @@ def summary_lines(spec, labels, stats, ranking, errors_path) -> list[str]:
                   f"{BOOTSTRAP_RESAMPLES} resamples of the runs):"]
     for place, r in enumerate(ranking.order, 1):
         low, high = ranking.ci_m[r]
-        lines.append(f"  {place}. {labels[r]}: {m(ranking.p95_m[r])} m ({ranking.p95_m[r] / NMI_M:.3f} nmi) "
+        lines.append(f"  {place}. {labels[r]}: {m(ranking.p95_m[r])} m ({m(ranking.p95_m[r] / NMI_M)} nmi) "
                      f"[{m(low)}, {m(high)}]")
     if len(labels) > 1:
         best, second = labels[ranking.order[0]], labels[ranking.order[1]]

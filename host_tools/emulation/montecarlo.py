@@ -38,6 +38,7 @@ import logging
 import os
 import sys
 import time
+import zipfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +56,10 @@ BAND_POINTS = 200
 LINEAR_BLOCK_RUNS = 100
 CHUNK_SAMPLES = 1 << 17
 CONNECT_TIMEOUT_S = 5.0
+MAX_RUNS = 1_000_000
+#: What a shard holds besides ``run`` (the run indices): see :class:`Reduction`.
+SHARD_ARRAYS = ("marks_m", "marks_en_m", "max_m", "band_m")
+MAX_ROWS = 101
 FIXED = "FIXED"
 #: Thread pools that would fight over the cores with one thread per worker (dask-notes.md).
 _THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
@@ -140,8 +145,8 @@ def make_spec(errors_path: str, sequences: list[str], *, runs: int, seed: int, d
     """Check the inputs (one-line UsageError each) and build the study: FIXED first, then ``sequences``."""
     if model not in MODELS:
         raise UsageError(f"--model {model}: choose strapdown or linear")
-    if runs < 1:
-        raise UsageError(f"--runs {runs}: must be at least 1")
+    if not 1 <= runs <= MAX_RUNS:
+        raise UsageError(f"--runs {runs}: must be 1 to {MAX_RUNS:,}")
     if seed < 0:
         raise UsageError(f"--seed {seed}: must be a non-negative integer")
     errors = seam.load_error_distributions(errors_path)
@@ -156,6 +161,8 @@ def make_spec(errors_path: str, sequences: list[str], *, runs: int, seed: int, d
         if steps not in seen:
             seen.add(steps)
             rows.append(Row(text.strip().upper() if seam.is_builtin(text) else steps, steps))
+    if len(rows) > MAX_ROWS:
+        raise UsageError(f"{len(rows) - 1} sequences: at most {MAX_ROWS - 1} in one study")
     with open(errors_path, "rb") as fh:
         digest = hashlib.sha256(fh.read()).hexdigest()
     return StudySpec(errors, digest, tuple(rows), runs, seed, duration_s, rate, model)
@@ -287,7 +294,19 @@ class ShardStore:
         return self.shards / f"{task.key}.npz"
 
     def done(self, tasks: list[Task]) -> set[str]:
-        return {t.key for t in tasks if self.path(t).is_file()}
+        """Keys of the tasks with a complete, readable shard (a damaged one is computed again)."""
+        return {t.key for t in tasks if self._complete(t)}
+
+    def _complete(self, task: Task) -> bool:
+        path = self.path(task)
+        if not path.is_file():
+            return False
+        try:
+            with np.load(path) as shard:
+                return (np.array_equal(shard["run"], np.arange(task.first_run, task.first_run + task.n_runs))
+                        and all(name in shard.files for name in SHARD_ARRAYS))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            return False
 
     def write(self, task: Task, arrays: dict[str, np.ndarray]) -> None:
         tmp = self.path(task).with_suffix(".tmp")
@@ -299,7 +318,7 @@ class ShardStore:
         """The whole study: ``marks_m (rows, runs, K)``, ``marks_en_m (rows, runs, K, 2)``,
         ``max_m (rows, runs)``, ``band_m (rows, runs, B)``."""
         K, B = len(spec.marks_h), len(band_times_s(spec.duration_s))
-        shapes = {"marks_m": (K,), "marks_en_m": (K, 2), "max_m": (), "band_m": (B,)}
+        shapes = dict(zip(SHARD_ARRAYS, ((K,), (K, 2), (), (B,))))
         out = {k: np.full((len(spec.rows), spec.runs) + s, np.nan) for k, s in shapes.items()}
         for task in spec.tasks():
             with np.load(self.path(task)) as shard:
@@ -317,9 +336,10 @@ def _write_atomic(path: Path, data: bytes) -> None:
 # --- Dask -----------------------------------------------------------------------------------
 
 @contextmanager
-def dask_client(scheduler: str | None, workers: int | None, log):
-    """A ``distributed.Client``: to ``scheduler`` (any Dask scheduler address), else to a
-    ``LocalCluster`` of ``workers`` single-threaded processes on 127.0.0.1.
+def dask_client(scheduler: str | None, workers: int | None):
+    """``(client, description)``: a ``distributed.Client`` to ``scheduler`` (any Dask scheduler
+    address), else to a ``LocalCluster`` of ``workers`` single-threaded processes on
+    127.0.0.1; the description names the cluster and its dashboard.
 
     An unreachable scheduler is a UsageError after CONNECT_TIMEOUT_S, never a hang.
     """
@@ -338,8 +358,7 @@ def dask_client(scheduler: str | None, workers: int | None, log):
             except TimeoutError:
                 raise UsageError(f"--scheduler {scheduler}: the scheduler has no workers") from None
             n = len(client.nthreads())
-            log(f"dask: scheduler {scheduler}, {n} worker(s); dashboard {client.dashboard_link or 'none'}")
-            yield client
+            yield client, f"dask: scheduler {scheduler}, {n} worker(s); dashboard {client.dashboard_link or 'none'}"
         finally:
             client.close()
         return
@@ -350,9 +369,8 @@ def dask_client(scheduler: str | None, workers: int | None, log):
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=dashboard, silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
-        log(f"dask: LocalCluster of {n} worker process(es) at {cluster.scheduler_address}; "
-            f"dashboard {client.dashboard_link if dashboard else 'none (bokeh not installed)'}")
-        yield client
+        yield client, (f"dask: LocalCluster of {n} worker process(es) at {cluster.scheduler_address}; "
+                       f"dashboard {client.dashboard_link if dashboard else 'none (bokeh not installed)'}")
 
 
 def _has_bokeh() -> bool:
@@ -377,12 +395,18 @@ def run_study(spec: StudySpec, out_dir: Path, *, resume: bool = False, scheduler
     tasks = spec.tasks()
     done = store.done(tasks)
     todo = [t for t in tasks if t.key not in done]
-    log(f"tasks: {len(tasks)} ({len(spec.rows)} rows x {spec.runs} runs, {spec.model}); "
-        f"{len(done)} stored already, {len(todo)} to compute")
-    if todo:
-        with dask_client(scheduler, workers, log) as client:
+    header = [f"Monte Carlo: {describe(spec)}",
+              f"tasks: {len(tasks)} ({len(spec.rows)} rows x {spec.runs} runs, {spec.model}); "
+              f"{len(done)} stored already, {len(todo)} to compute"]
+    if not todo:
+        for line in header:
+            log(line)
+    else:
+        with dask_client(scheduler, workers) as (client, cluster):
             from distributed import as_completed
 
+            for line in header + [cluster]:     # only once the cluster is up: a refusal stays one line
+                log(line)
             store.prepare()
 
             spec_future = client.scatter(spec, broadcast=True, hash=False)

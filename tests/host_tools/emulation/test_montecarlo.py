@@ -83,7 +83,9 @@ def _run(argv, capsys) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("extra,fragment", [
-    (["--runs", "0"], "--runs 0: must be at least 1"),
+    (["--runs", "0"], "--runs 0: must be 1 to 1,000,000"),
+    (["--runs", "1000000000"], "--runs 1000000000: must be 1 to 1,000,000"),
+    (["--runs", "2", "--top-from-design", "200"], "201 sequences: at most 100 in one study"),
     (["--runs", "2", "--imu-rate", "5"], "--imu-rate 5: must be 10 to 1000 Hz"),
     (["--runs", "2", "--duration", "15s"], "must be a multiple of 10 s and at least 20 s"),
     (["--runs", "2", "--sequence", "Az+ Qx-"], "Qx-"),
@@ -139,7 +141,7 @@ def test_an_unreachable_scheduler_is_one_line_exit_2_and_never_hangs(stat_file, 
     elapsed = time.monotonic() - start
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2, result.stderr
-    assert lines[-1].startswith("rins-host montecarlo: error: --scheduler tcp://127.0.0.1:1: no Dask scheduler "
+    assert len(lines) == 1 and lines[0].startswith("rins-host montecarlo: error: --scheduler tcp://127.0.0.1:1: no Dask scheduler "
                                 "reachable within 5 s"), result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "o" / "study.json").exists()      # nothing written for a study that never started

@@ -1,0 +1,488 @@
+"""Vector BLF logs read into :class:`~host_tools.canbus.frames.FrameBlock` arrays, fast.
+
+The file is python-can's ``can.io.blf`` layout (python-can 4.6, after Toby Lorenz's
+vector_blf): a ``LOGG`` file header (its ``header size`` field says where objects
+start), then top-level ``LOBJ`` objects, each padded by ``object size % 4`` bytes;
+the log containers among them (object type 10) hold zlib-compressed (method 2) or
+stored (method 0) data. Concatenated, the containers' data is a stream of objects
+that may cross container boundaries (python-can's writer cuts it every 128 KiB).
+Each object: a 16-byte base header (``LOBJ``, header size, header version, object
+size, object type), a version-1 (16 bytes) or version-2 (24 bytes) header with the
+timestamp flags and the 64-bit timestamp, then the record.
+
+Records read, as python-can's ``BLFReader`` reads them (field for field; the
+equality is tested on random frames written by python-can's own writers):
+
+- CAN_MESSAGE (1) and CAN_MESSAGE2 (86): channel, flags (0x80 remote, 0x01 sent),
+  DLC, ID (bit 31 extended), 8 data bytes of which the first DLC are the data;
+- CAN_ERROR_EXT (73): an error frame with its DLC, ID and data;
+- CAN_FD_MESSAGE (100): channel, flags, DLC code (data length by ``dlc2len``), ID,
+  FD flags (EDL 0x1, BRS 0x2, ESI 0x4), valid data bytes, 64 data bytes;
+- CAN_FD_MESSAGE_64 (101): DLC code, valid bytes, ID, flags (remote 0x10, EDL
+  0x1000, BRS 0x2000, ESI 0x4000), direction, extended-data offset; the data follow
+  the 40-byte record, zero-padded to the valid bytes as python-can does (its issue 1905).
+
+Any other object type is skipped, as python-can skips it. Timestamps: the object's
+integer timestamp times 1e-5 s (flags == 1) or 1e-9 s, plus the file header's start
+time; the integer is below 2**53, so ``ts / 1e9`` in binary64 is the correctly rounded
+quotient, which is what python-can's ``float(Decimal(ts) * Decimal("1e-9"))`` gives
+(larger ones are computed with ``Decimal`` row by row).
+
+How it is fast: the containers of a group (``GROUP_BYTES`` of data) are decompressed
+and joined; every ``LOBJ`` in the joined data is found with numpy, and when each one
+starts where the one before it ends (up to python-can's 4 padding bytes) that is the
+object chain, checked for all objects at once; the fields are then gathered with
+array indexing. Where the check fails (a payload that happens to hold ``LOBJ``, an
+odd object), the chain is walked object by object with python-can's rules.
+
+Damage (issue 16): a container zlib rejects, or whose object chain breaks, is skipped
+and recorded in ``damaged`` (the reader finds the first whole object of the next
+container and goes on); bytes that are not a BLF object between containers are
+skipped to the next container header. A last container cut short (a recorder killed,
+a file truncated) is read as far as zlib can (as python-can does), then reported by
+raising :class:`~host_tools.canbus.frames.LogReadError` after every frame is yielded.
+"""
+
+from __future__ import annotations
+
+import datetime
+import struct
+import zlib
+from collections.abc import Iterator
+from decimal import Decimal
+from pathlib import Path
+
+import numpy as np
+
+from host_tools.canbus.follow import Follow
+from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
+
+FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
+OBJ_HEADER_BASE = struct.Struct("<4sHHLL")             # signature, header size, version, size, type
+LOG_CONTAINER = 10
+CAN_MESSAGE, CAN_ERROR_EXT, CAN_MESSAGE2, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64 = 1, 73, 86, 100, 101
+NO_COMPRESSION, ZLIB_DEFLATE = 0, 2
+CAN_MSG_EXT = 0x80000000
+CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)  # python-can util
+# record size after the object headers, per type (python-can's CAN_MSG_STRUCT and friends)
+RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
+FIELD_BYTES = 80           # every record field read lies within this many bytes of the object start
+GROUP_BYTES = 8 << 20       # decompressed bytes parsed together
+EXACT_FLOAT_LIMIT = 1 << 53
+_LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
+
+
+def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
+    """The file header's SYSTEMTIME as a Unix time, 0 when it is not a date (python-can's rule)."""
+    try:
+        return datetime.datetime(systemtime[0], systemtime[1], systemtime[3], systemtime[4], systemtime[5],
+                                 systemtime[6], systemtime[7] * 1000, tzinfo=datetime.timezone.utc).timestamp()
+    except ValueError:
+        return 0
+
+
+def _rows(arr: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
+    """The ``width`` bytes at each offset, as an (m, width) array (zeros past the end of ``arr``)."""
+    if offsets.size and int(offsets.max()) + width > arr.size:
+        arr = np.concatenate([arr, np.zeros(width, np.uint8)])
+    return np.lib.stride_tricks.sliding_window_view(arr, width)[offsets]
+
+
+def _field(rows: np.ndarray, at: int, dtype: str) -> np.ndarray:
+    """Field ``dtype`` at byte ``at`` of every row (rows: any (m, w) uint8 array, w >= at + size)."""
+    size = np.dtype(dtype).itemsize
+    return rows[:, at: at + size].view(dtype)[:, 0]
+
+
+class BlfBlocks:
+    """Iterate a .blf file as FrameBlocks (see the module docstring).
+
+    ``follow``: wait for a file still being written (``Follow``); ``damaged``: the
+    skipped stretches, filled while iterating; ``frames``: frames yielded so far.
+    """
+
+    def __init__(self, path: str | Path, follow: Follow | None = None, group_bytes: int = GROUP_BYTES):
+        self.path = Path(path)
+        self.follow = follow
+        self.group_bytes = group_bytes
+        self.damaged: list[Damage] = []
+        self.frames = 0
+        self.last_time_s: float | None = None
+        self._start_s = 0.0
+        self._tail = b""            # object bytes carried to the next group
+        self._resync = False        # the next data starts after a damaged container
+        self._pending: list[bytes] = []
+        self._pending_at: list[int] = []   # file offset of each pending container
+
+    # -- the file: top-level objects ---------------------------------------------
+    def __iter__(self) -> Iterator[FrameBlock]:
+        with self.path.open("rb") as f:
+            pos = self._read_header(f)
+            problem = None
+            while True:
+                f.seek(pos)
+                base = f.read(OBJ_HEADER_BASE.size)
+                if len(base) < OBJ_HEADER_BASE.size:
+                    if (yield from self._wait()):
+                        continue
+                    if base:
+                        problem = f"BLF object header at byte {pos} cut short (recorder killed or file truncated)"
+                    break
+                signature, _, _, obj_size, obj_type = OBJ_HEADER_BASE.unpack(base)
+                if signature != b"LOBJ" or obj_size < OBJ_HEADER_BASE.size:
+                    found = self._next_container(f, pos + 1)
+                    if found is None and (yield from self._wait()):
+                        continue
+                    yield from self._flush()
+                    self._damage(pos, "bytes", f"no BLF object at byte {pos}; skipped "
+                                 + ("to the end of the file" if found is None else f"{found - pos} bytes"))
+                    if found is None:
+                        break
+                    pos = found
+                    continue
+                body = f.read(obj_size - OBJ_HEADER_BASE.size)
+                if len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4:
+                    if (yield from self._wait()):
+                        continue
+                    problem = f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
+                if obj_type == LOG_CONTAINER:
+                    yield from self._container(pos, body, cut=problem is not None)
+                if problem:
+                    break
+                if self.follow:
+                    self.follow.grew()
+                pos += obj_size + obj_size % 4
+            yield from self._flush()
+        if problem:
+            raise LogReadError(self.frames, self.last_time_s, problem)
+
+    def _wait(self) -> Iterator[FrameBlock]:
+        """At the end of the data so far: following, yield what is pending and wait for more
+        (True: look again); else False."""
+        if self.follow is None:
+            return False
+        yield from self._flush()
+        return self.follow.wait()
+
+    def _read_header(self, f) -> int:
+        """Check the file header; the offset of the first object."""
+        data = f.read(FILE_HEADER.size)
+        while len(data) < FILE_HEADER.size and self.follow and self.follow.wait():
+            f.seek(0)
+            data = f.read(FILE_HEADER.size)
+        if len(data) < FILE_HEADER.size:
+            raise LogReadError(0, None, f"not a BLF file: {len(data)}-byte file header")
+        header = FILE_HEADER.unpack(data)
+        if header[0] != b"LOGG":
+            raise LogReadError(0, None, "not a BLF file (no LOGG signature)")
+        self._start_s = systemtime_to_timestamp(header[14:22])
+        # python-can reads ``header size - 72`` more bytes; a smaller header size reads to the end
+        return header[1] if header[1] >= FILE_HEADER.size else f.seek(0, 2)
+
+    def _next_container(self, f, start: int) -> int | None:
+        """File offset of the next LOBJ that heads a log container, None when there is none."""
+        f.seek(start)
+        carry = b""
+        offset = start
+        while chunk := f.read(1 << 20):
+            data = carry + chunk
+            at = data.find(b"LOBJ")
+            while at >= 0:
+                if at + OBJ_HEADER_BASE.size > len(data):
+                    break
+                _, header_size, version, obj_size, obj_type = OBJ_HEADER_BASE.unpack_from(data, at)
+                if obj_type == LOG_CONTAINER and header_size == OBJ_HEADER_BASE.size and obj_size >= 32:
+                    return offset + at
+                at = data.find(b"LOBJ", at + 1)
+            keep = min(len(data), OBJ_HEADER_BASE.size + 3)
+            carry = data[-keep:]
+            offset += len(data) - keep
+        return None
+
+    def _damage(self, offset: int, what: str, reason: str) -> None:
+        self.damaged.append(Damage(offset, self.frames, what, reason))
+
+    def _container(self, pos: int, body: bytes, cut: bool) -> Iterator[FrameBlock]:
+        if len(body) < 16:  # no room for the container header (python-can fails to unpack it)
+            if not cut:
+                yield from self._flush()
+                self._damage(pos, "container", f"BLF container at byte {pos}: {len(body)}-byte container header")
+                self._tail, self._resync = b"", True
+            return
+        method = int.from_bytes(body[:2], "little")
+        data = body[16:]
+        if method == NO_COMPRESSION:
+            raw = data
+        elif method == ZLIB_DEFLATE:
+            try:
+                raw = zlib.decompressobj().decompress(data)
+            except zlib.error as exc:
+                yield from self._flush()
+                self._damage(pos, "container", f"BLF container at byte {pos}: zlib: {exc}")
+                self._tail, self._resync = b"", True
+                return
+        else:
+            return  # python-can warns "Unknown compression method" and skips it
+        self._pending.append(raw)
+        self._pending_at.append(pos)
+        if sum(map(len, self._pending)) >= self.group_bytes:
+            yield from self._flush()
+
+    # -- the object stream ---------------------------------------------------------
+    def _flush(self) -> Iterator[FrameBlock]:
+        """Parse the pending containers' data (behind the carried tail) and yield its frames."""
+        if not self._pending:
+            return
+        parts, at = self._pending, self._pending_at
+        self._pending, self._pending_at = [], []
+        buf = self._tail + b"".join(parts)
+        ends = len(self._tail) + np.cumsum([len(p) for p in parts])
+        arr = np.frombuffer(buf, np.uint8)
+        start = 0
+        if self._resync:
+            start = _first_object(arr)
+            self._resync = start is None
+            if start is None:
+                self._tail = b""
+                return
+        offsets, stop, problem = _object_chain(arr, start)
+        if problem is not None:
+            # the chain breaks inside the container holding byte ``stop``: skip the rest of it
+            k = int(np.searchsorted(ends, stop, side="right"))
+            k = min(k, len(parts) - 1)
+            block = _stream_records(arr, offsets, ends, self._start_s)
+            yield from self._emit(block)
+            self._damage(at[k], "container", f"BLF container at byte {at[k]}: {problem}")
+            rest = parts[k + 1:]
+            self._tail, self._resync = b"", True
+            if rest:
+                self._pending, self._pending_at = rest, at[k + 1:]
+                yield from self._flush()
+            return
+        self._tail = buf[stop:]
+        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s))
+
+    def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:
+        if len(block):
+            self.frames += len(block)
+            self.last_time_s = float(block.timestamp_s[-1])
+            yield block
+
+
+def _candidates(arr: np.ndarray, start: int) -> np.ndarray:
+    """Offsets (>= start) of every b"LOBJ" in ``arr``, sorted."""
+    n = arr.size
+    found = [np.flatnonzero(np.frombuffer(arr, "<u4", count=(n - k) // 4, offset=k) == _LOBJ_U32) * 4 + k
+             for k in range(4) if n - k >= 4]
+    at = np.sort(np.concatenate(found)) if found else np.empty(0, np.int64)
+    return at[at >= start].astype(np.int64)
+
+
+def _base_headers(arr: np.ndarray, c: np.ndarray):
+    """(header size, version, object size, object type, bytes python-can unpacks) of the objects at ``c``."""
+    return _headers(_rows(arr, c, OBJ_HEADER_BASE.size))
+
+
+def _headers(rows: np.ndarray):
+    """``_base_headers`` of objects whose first 16 bytes start each row."""
+    header_size, version = _field(rows, 4, "<u2"), _field(rows, 6, "<u2")
+    size, obj_type = _field(rows, 8, "<u4").astype(np.int64), _field(rows, 12, "<u4")
+    record = np.zeros(len(rows), np.int64)
+    for t, nbytes in RECORD_BYTES.items():
+        record[obj_type == t] = nbytes
+    known = (version == 1) | (version == 2)
+    needed = np.where(version == 1, 32, np.where(version == 2, 40, 16)) + np.where(known, record, 0)
+    return header_size, version, size, obj_type, needed
+
+
+def _first_object(arr: np.ndarray) -> int | None:
+    """After a damaged container: the first LOBJ that heads a plausible object followed by another."""
+    c = _candidates(arr, 0)
+    c = c[c + 16 <= arr.size]
+    if c.size == 0:
+        return None
+    _, version, size, _, _ = _base_headers(arr, c)
+    plausible = (size >= 32) & ((version == 1) | (version == 2))
+    follows = np.isin(c + size, c) | (c + size >= arr.size)
+    good = np.flatnonzero(plausible & follows)
+    return int(c[good[0]]) if good.size else None
+
+
+def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
+    """The objects of the stream from ``start``: (their offsets, where the unparsed rest
+    starts, a problem or None). The rest is an object continued by the next container,
+    as python-can carries it; a problem is where python-can raises BLFParseError."""
+    n = arr.size
+    uniform = _uniform_chain(arr, start)
+    if uniform is not None:
+        return uniform
+    c = _candidates(arr, start)
+    if c.size and c[0] - start <= 4:
+        whole = c + 16 <= n
+        size = np.zeros(c.size, np.int64)
+        needed = np.zeros(c.size, np.int64)
+        _, _, size[whole], _, needed[whole] = _base_headers(arr, c[whole])
+        nxt = c + size
+        linked = (c[1:] >= nxt[:-1]) & (c[1:] <= nxt[:-1] + 4)
+        if linked.all() and not (whole & (size < 16)).any():
+            done = whole & (nxt <= n) & (c + needed <= n)
+            count = int(np.argmin(done)) if not done.all() else c.size
+            offsets = c[:count]
+            stop = int(nxt[count - 1]) if count else start
+            if count == c.size and stop + 8 <= n:
+                return offsets, stop, "could not find the next object"
+            return offsets, stop, None
+    return _walk(arr, start)
+
+
+def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None] | None:
+    """``_object_chain`` when the objects from ``start`` lie back to back at one size and
+    kind (python-can's writer with frames of one kind): checked on a strided view, no
+    search; None when they do not."""
+    n = arr.size
+    if start + 16 > n or arr[start: start + 4].tobytes() != b"LOBJ":
+        return None
+    size = int(arr[start + 8: start + 12].view("<u4")[0])
+    count = (n - start) // size if size >= 32 else 0
+    if count < 2:
+        return None
+    rows = np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1))
+    if not (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # the 16 header bytes, as 2 words
+        return None
+    if int(_headers(rows[:1])[4][0]) > size:
+        return None
+    stop = start + count * size
+    rest, stop, problem = _object_chain(arr, stop) if stop + 8 <= n else (np.empty(0, np.int64), stop, None)
+    return np.concatenate([start + size * np.arange(count, dtype=np.int64), rest]), stop, problem
+
+
+def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
+    """``_object_chain`` object by object, python-can's ``_parse_data`` loop."""
+    buf = arr.tobytes()
+    n = len(buf)
+    offsets = []
+    pos = start
+    while True:
+        at = buf.find(b"LOBJ", pos, pos + 8)
+        if at < 0:
+            return np.array(offsets, np.int64), pos, (None if pos + 8 > n else "could not find the next object")
+        if at + 16 > n:
+            return np.array(offsets, np.int64), pos, None
+        _, _, version, obj_size, obj_type = OBJ_HEADER_BASE.unpack_from(buf, at)
+        if obj_size < 16:
+            return np.array(offsets, np.int64), pos, "object smaller than its header"
+        if at + obj_size > n:
+            return np.array(offsets, np.int64), pos, None
+        if version in (1, 2):
+            if at + int(_base_headers(arr, np.array([at]))[4][0]) > n:
+                return np.array(offsets, np.int64), pos, None
+            offsets.append(at)
+        pos = at + obj_size
+
+
+def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float) -> FrameBlock:
+    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields)."""
+    if offsets.size == 0:
+        return FrameBlock.empty()
+    stride = int(offsets[1] - offsets[0]) if offsets.size > 1 else 0
+    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (np.diff(offsets) == stride).all():
+        # objects back to back at one size: a strided view of the buffer, no copy
+        rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
+        if (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
+            header_size, version, obj_size, obj_type, needed = (np.repeat(a, offsets.size) for a in _headers(rows[:1]))
+            if obj_type[0] in RECORD_BYTES and version[0] in (1, 2) and needed[0] <= stride:
+                return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
+    header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets)
+    keep = np.isin(obj_type, list(RECORD_BYTES)) & ((version == 1) | (version == 2))
+    if not keep.any():
+        return FrameBlock.empty()
+    o = offsets[keep]
+    if True:
+        width = max(int(needed[keep].max()), FIELD_BYTES)
+        width += 255 if (obj_type[keep] == CAN_FD_MESSAGE_64).any() else 64 if (obj_type[keep] == CAN_FD_MESSAGE).any() else 0
+        rows = _rows(arr, o, width)
+    return _records(rows, o, obj_type[keep], version[keep], obj_size[keep], header_size[keep], ends, start_s)
+
+
+def _records(rows, o, obj_type, version, obj_size, header_size, ends, start_s) -> FrameBlock:
+    """The FrameBlock of CAN objects whose bytes start each row of ``rows`` (types in RECORD_BYTES)."""
+    m = len(rows)
+    ts = _field(rows, 24, "<u8")
+    ten_us = _field(rows, 16, "<u4") == 1
+    rel = ts.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
+    for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
+        rel[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
+    timestamp = rel + start_s
+    can_id = np.zeros(m, np.uint32)
+    flags = np.zeros(m, np.uint8)
+    dlc = np.zeros(m, np.int64)
+    length = np.zeros(m, np.int64)
+    groups = []
+    one_kind = obj_type.min() == obj_type.max() and version.min() == version.max()
+    kinds = [obj_type[0]] if one_kind else np.unique(obj_type).tolist()
+    for t in kinds:
+        for v in ([version[0]] if one_kind else np.unique(version[obj_type == t]).tolist()):
+            mask = None if one_kind else (obj_type == t) & (version == v)
+            index = slice(None) if one_kind else np.flatnonzero(mask)
+            group = rows if one_kind else rows[index]
+            d = 32 if v == 1 else 40
+            groups.append((index, *_record_fields(t, group[:, d:], o[index], d, obj_size[index],
+                                                  header_size[index], ends)))
+    for index, f_id, f_flags, f_dlc, f_length, _, _ in groups:
+        can_id[index], flags[index], dlc[index], length[index] = f_id, f_flags, f_dlc, f_length
+    payload = np.zeros((m, int(length.max())), np.uint8)
+    for index, _, _, _, f_length, data, avail in groups:
+        width = min(data.shape[1], payload.shape[1])
+        avail = np.minimum(avail, f_length)
+        if avail.size and avail.min() >= width:
+            payload[index, :width] = data[:, :width]
+        else:
+            payload[index, :width] = np.where(np.arange(width) < avail[:, None], data[:, :width], 0)
+    ext = (can_id & np.uint32(CAN_MSG_EXT)) != 0
+    flags |= ext.view(np.uint8) * EXTENDED
+    return FrameBlock(timestamp, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, payload)
+
+
+def _fd_dlc(code: np.ndarray) -> np.ndarray:
+    """python-can's ``dlc2len``."""
+    code = code.astype(np.int64)
+    return np.where(code <= 15, CAN_FD_DLC[np.minimum(code, 15)], 64)
+
+
+def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: int, obj_size: np.ndarray,
+                   header_size: np.ndarray, ends: np.ndarray):
+    """(ID, flags, dlc, length, data bytes, bytes of them from the file) of records of one type.
+
+    ``rec``: rows starting at the record (``headers`` bytes into each object); ``obj_at``,
+    ``obj_size``, ``header_size``: each object's offset in the stream, size and header size
+    field; ``ends``: where each container's data ends in the stream."""
+    if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):        # channel H, flags B, dlc B, id L, data 8s
+        bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1").astype(np.int64)
+        remote = (bus_flags & 0x80) != 0
+        flags = np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX)
+        length = np.where(remote, 0, np.minimum(code, 8))
+        return _field(rec, 4, "<u4"), flags, code, length, rec[:, 8:16], length
+    if obj_type == CAN_ERROR_EXT:                       # channel H, length H, flags L, ecc B, pos B, dlc B, x,
+        code = _field(rec, 10, "u1").astype(np.int64)  # frame length L, id L, ext flags H, 2x, data 8s
+        length = np.minimum(code, 8)
+        return _field(rec, 16, "<u4"), np.full(len(rec), ERROR | RX), code, length, rec[:, 24:32], length
+    if obj_type == CAN_FD_MESSAGE:                      # channel H, flags B, dlc B, id L, frame length L,
+        bus_flags, fd_flags = _field(rec, 2, "u1"), _field(rec, 13, "u1")  # bit count B, FD flags B, valid B,
+        remote = (bus_flags & 0x80) != 0                                   # 5x, data 64s
+        flags = (np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX) | np.where(fd_flags & 1, FD, 0)
+                 | np.where(fd_flags & 2, BRS, 0) | np.where(fd_flags & 4, ESI, 0))
+        length = np.where(remote, 0, np.minimum(_field(rec, 14, "u1"), 64))
+        return _field(rec, 4, "<u4"), flags, _fd_dlc(_field(rec, 3, "u1")), length, rec[:, 20:84], length
+    # CAN_FD_MESSAGE_64: channel B, dlc B, valid B, tx count B, id L, frame length L, flags L, 2 bit rates L,
+    # 2 time offsets L, bit count H, direction B, ext data offset B, crc L; then the data
+    fd_flags, valid = _field(rec, 12, "<u4"), _field(rec, 2, "u1").astype(np.int64)
+    remote = (fd_flags & 0x0010) != 0
+    flags = (np.where(remote, REMOTE, 0) | np.where(_field(rec, 34, "u1") != 0, 0, RX)
+             | np.where(fd_flags & 0x1000, FD, 0) | np.where(fd_flags & 0x2000, BRS, 0)
+             | np.where(fd_flags & 0x4000, ESI, 0))
+    ext_offset = _field(rec, 35, "u1").astype(np.int64)
+    field = np.minimum(valid, np.where(ext_offset != 0, ext_offset, obj_size) - header_size.astype(np.int64) - 40)
+    # python-can slices the data of the container parse that holds the object's end
+    container_end = ends[np.minimum(np.searchsorted(ends, obj_at + obj_size), ends.size - 1)]
+    avail = np.clip(np.minimum(field, container_end - (obj_at + headers + 40)), 0, None)
+    return _field(rec, 4, "<u4"), flags, _fd_dlc(_field(rec, 1, "u1")), np.where(remote, 0, valid), rec[:, 40:], avail

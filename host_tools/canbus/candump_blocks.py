@@ -34,8 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, \
-    concatenate
+from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 
 BLOCK_BYTES = 8 << 20
 MAX_DIGITS = 15             # significant digits: their integer is exact in binary64 (< 2**53)

@@ -29,7 +29,6 @@ flushed to the operating system at least every ``flush_interval_s``):
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import struct
 import threading
@@ -39,40 +38,9 @@ from pathlib import Path
 import can
 from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
 
+from host_tools.canbus.formats import CRASH_SAFE_SUFFIXES, TEXT_SUFFIXES, log_suffix
+from host_tools.canbus.frames import LogReadError
 from host_tools.exceptions import UsageError
-
-TEXT_SUFFIXES = (".asc", ".log", ".csv")
-CRASH_SAFE_SUFFIXES = (".asc", ".blf", ".log", ".csv")
-HAS_MF4 = importlib.util.find_spec("asammdf") is not None
-SUPPORTED_SUFFIXES = CRASH_SAFE_SUFFIXES + ((".mf4",) if HAS_MF4 else ())
-
-
-class LogReadError(Exception):
-    """A log could not be read to its end.
-
-    ``frame_index``: index of the first frame that could not be read (= the number of
-    frames read before it); ``time_s``: timestamp of the last frame read, None when
-    none was; ``reason``: what was wrong, one line.
-    """
-
-    def __init__(self, frame_index: int, time_s: float | None, reason: str):
-        self.frame_index = frame_index
-        self.time_s = time_s
-        self.reason = reason
-        at = "" if time_s is None else f" (t={time_s:.6f} s)"
-        super().__init__(f"stopped at frame {frame_index}{at}: {reason}")
-
-
-def log_suffix(path: str | Path) -> str:
-    """The log format of ``path`` from its suffix; UsageError when python-can cannot do it faithfully."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in SUPPORTED_SUFFIXES:
-        hint = " (.mf4 needs: pip install -e '.[mf4]')" if suffix == ".mf4" else ""
-        raise UsageError(
-            f"{path}: unsupported log format {suffix or '(no suffix)'!r}; "
-            f"use one of {', '.join(SUPPORTED_SUFFIXES)}{hint}"
-        )
-    return suffix
 
 
 class LogRecorder(can.Listener):

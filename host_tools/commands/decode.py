@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 
-from host_tools.canbus.logs import SUPPORTED_SUFFIXES
-from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
-from host_tools.traffic.decode.decoder import decode_log
+from host_tools.canbus.follow import DEFAULT_IDLE_S
+from host_tools.canbus.formats import SUPPORTED_SUFFIXES
+from host_tools.contract.dbc import DEFAULT_DBC_PATH
 
 NAME = "decode"
 HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arrays, the IMU table, the gap table"
@@ -22,30 +25,66 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-raw-imu", action="store_true",
                         help="leave the per-message arrays of the IMU messages out (the IMU table has them); "
                              "cuts the .npz of a long log to about a third (FD: two fifths)")
+    parser.add_argument("--follow", action="store_true",
+                        help="the log is still being written (.blf, .log): decode it block by block as it grows, "
+                             "until it stops growing for --idle seconds or Ctrl-C / SIGTERM, then write OUT")
+    parser.add_argument("--idle", type=float, default=DEFAULT_IDLE_S, metavar="S",
+                        help=f"with --follow: the recording has ended after S s without growth (default "
+                             f"{DEFAULT_IDLE_S:g})")
     parser.epilog = """\
 The format of the output is docs/decoded-format.md; how it is made, docs/decoding.md.
 Frames with a wrong length, a failed CRC or a repeated counter are counted per message and
 left out; a missing IMU sample is a row of the gap table (reason lost, crc or counter),
 never filled. A log that stops early (cut or corrupt) is decoded up to there: the output is
-written, where it stopped is said on stderr, and the exit status is 1.
+written, where it stopped is said on stderr, and the exit status is 1. A damaged BLF
+container or candump line is skipped and counted, the rest decoded (exit status 1 too).
 
 examples:
   rins-host decode run.log -o run.npz
   rins-host decode run.blf -o run.csv
   rins-host decode bench.asc -o bench.npz --dbc dbc/rins_gimbal.dbc --no-raw-imu
+  rins-host decode recording.blf -o live.npz --follow --idle 10
 """
 
 
+@contextmanager
+def _stop_following(event: threading.Event):
+    """Within the block, SIGINT and SIGTERM set ``event`` (the output is then written as usual)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, lambda *_: event.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def run(args) -> int:
+    from host_tools.canbus.follow import Follow
+    from host_tools.contract.dbc import load_user_database
+    from host_tools.exceptions import UsageError
+    from host_tools.traffic.decode.decoder import decode_log
+
+    if not args.idle > 0:
+        raise UsageError(f"--idle {args.idle}: must be > 0")
     db = load_user_database(args.dbc)
-    summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu)
+    follow = Follow(idle_s=args.idle) if args.follow else None
+    with _stop_following(follow.stop if follow else threading.Event()):
+        summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu, follow=follow)
     for line in summary.lines():
         print(line)
     if not summary.imu_format:
         print(f"rins-host decode: warning: {args.log} holds no IMU frames; the IMU table is empty",
               file=sys.stderr)
+    status = 0
+    if summary.damaged:
+        print(f"rins-host decode: {args.log}: {summary.damage_text()}; the output holds every intact frame",
+              file=sys.stderr)
+        status = 1
     if summary.stopped_at:
         print(f"rins-host decode: {args.log}: {summary.stopped_at}; the output holds what was read",
               file=sys.stderr)
-        return 1
-    return 0
+        status = 1
+    return status

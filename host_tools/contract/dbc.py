@@ -4,15 +4,23 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cantools
+if TYPE_CHECKING:
+    import cantools
 
 DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "rins_gimbal.dbc"
 
 
 @lru_cache(maxsize=8)
 def load_database(path: str | Path = DEFAULT_DBC_PATH) -> cantools.database.can.Database:
-    """Load the DBC strictly (overlapping signals or bad lengths are errors)."""
+    """Load the DBC strictly (overlapping signals or bad lengths are errors).
+
+    cantools is imported here, not with the module: it imports python-can, which pulls
+    asammdf and pandas in when the mf4 extra is installed (``rins-host CMD --help``
+    needs none of it)."""
+    import cantools
+
     return cantools.database.load_file(str(path), strict=True)
 
 

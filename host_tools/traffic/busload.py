@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from host_tools.traffic.decode.decoder import IMU_FORMATS
+from host_tools.traffic.decode.imu import IMU_FORMATS
 
 BUDGET_FRACTION = 0.5
 FD_DLC_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)

@@ -1,11 +1,13 @@
 """Decode a CAN log: integrity per message, the IMU stream reassembled by sample counter,
 the gap table, written as ``docs/decoded-format.md`` describes (npz or csv).
 
-Streaming, so memory does not grow with the log: frames are read in chunks of
-``CHUNK_FRAMES`` (``host_tools.canbus.logs.read_log``), grouped by ID, checked and decoded with
-numpy (``host_tools.contract.e2e``, ``host_tools.contract.layouts``), and every output column
-is appended to a spool file on disk; the output is assembled from the spool files at
-the end, block by block.
+Streaming, so memory does not grow with the log: frames come as arrays, block by block
+(``host_tools.canbus.blocks.open_log``: numpy readers for .blf and .log, python-can's
+reader for the other formats), are processed in chunks of ``CHUNK_FRAMES``, grouped by
+ID, checked and decoded with numpy (``host_tools.contract.e2e``,
+``host_tools.contract.layouts``), and every output column is appended to a spool file
+on disk (``output``); the output is assembled from the spool files at the end, block by
+block. Counter unwrapping is ``counters``, the IMU reassembly and gap table ``imu``.
 
 Integrity rule per message (the DBC's E2E rule, AUTOSAR-E2E-style evaluation):
 a frame of a known ID with the wrong length, or whose Crc fails, is excluded and
@@ -34,34 +36,26 @@ Sample time: ``imu_time_s = (counter + 1) / rate``, the end of sample k's interv
 
 from __future__ import annotations
 
-import csv
-import os
-import shutil
 import tempfile
-import zipfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import can
 import numpy as np
 
-from host_tools.canbus.logs import LogReadError, read_log
+from host_tools.canbus.blocks import open_log
+from host_tools.canbus.follow import Follow
+from host_tools.canbus.frames import ERROR, EXTENDED, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.contract.dbc import load_database
 from host_tools.contract.e2e import batch_crc_ok, counter_errors
 from host_tools.contract.layouts import MessageLayout, database_layouts
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.traffic.decode.counters import NO_SYNC, SYNC_WINDOW_SAMPLES, full_counters, not_stale
+from host_tools.traffic.decode.imu import IMU_FORMATS, IMU_MESSAGES, ImuAssembler, gap_table
+from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, write_npz
 
 CHUNK_FRAMES = 200_000
-SYNC_WINDOW_SAMPLES = 64      # frames of samples up to this far before an ImuSync may still follow it
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
-HOLD_SAMPLES = 4096           # a sample this far behind the newest one is final even if a stream stalls
-SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when assembling the output
-
-IMU_FORMATS = {
-    "classic": ("ImuClassicX", "ImuClassicY", "ImuClassicZ", "ImuClassicGimbal"),
-    "fd": ("ImuFd",),
-}
 
 
 @dataclass
@@ -94,7 +88,17 @@ class DecodeSummary:
     gaps: int = 0
     missing_by_reason: dict[str, int] = field(default_factory=dict)
     stopped_at: str = ""
+    damaged: list[Damage] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+
+    def damage_text(self) -> str:
+        """One line on the damaged stretches skipped ("" when none)."""
+        if not self.damaged:
+            return ""
+        kinds = sorted({d.what for d in self.damaged})
+        first = self.damaged[0]
+        return (f"skipped {len(self.damaged)} damaged {'/'.join(kinds)} stretch(es) and read on; "
+                f"first at frame {first.frame_index}: {first.reason}")
 
     def lines(self) -> list[str]:
         out = [f"{self.source_log}: {self.frames_read} frames"
@@ -115,120 +119,10 @@ class DecodeSummary:
         else:
             out.append("  no IMU frames in this log")
         out += [f"  warning: {w}" for w in self.warnings]
+        if self.damaged:
+            out.append(f"  warning: {self.damage_text()}")
         out += [f"  wrote {p}" for p in self.outputs]
         return out
-
-
-class _Spool:
-    """Columns appended chunk by chunk to raw files (C-order bytes) in a temporary directory."""
-
-    def __init__(self, directory: Path):
-        self.dir = directory
-        self.columns: dict[str, tuple[np.dtype, tuple[int, ...], int]] = {}  # dtype, row shape, rows
-        self._files: dict[str, Path] = {}
-
-    def raw_file(self, key: str) -> Path:
-        if key not in self._files:
-            self._files[key] = self.dir / f"{len(self._files)}.bin"
-        return self._files[key]
-
-    def append(self, key: str, values: np.ndarray) -> None:
-        values = np.ascontiguousarray(values)
-        dtype, tail, rows = self.columns.get(key, (values.dtype, values.shape[1:], 0))
-        if values.dtype != dtype or values.shape[1:] != tail:
-            raise ValueError(f"spool {key}: {values.dtype}{values.shape[1:]} after {dtype}{tail}")
-        with open(self.raw_file(key), "ab") as f:
-            f.write(values.tobytes())
-        self.columns[key] = (dtype, tail, rows + len(values))
-
-    def ensure(self, key: str, dtype, tail: tuple[int, ...] = ()) -> None:
-        """Declare an (empty) column so that it is written even when no row comes."""
-        if key not in self.columns:
-            self.columns[key] = (np.dtype(dtype), tail, 0)
-            self.raw_file(key).touch()
-
-    def blocks(self, key: str, rows: int = SPOOL_BLOCK_ROWS) -> Iterator[np.ndarray]:
-        dtype, tail, total = self.columns[key]
-        row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
-        with open(self.raw_file(key), "rb") as f:
-            for _ in range(0, total, rows):
-                yield np.frombuffer(f.read(rows * row_bytes), dtype=dtype).reshape((-1, *tail))
-
-
-NO_SYNC = np.iinfo(np.int64).min // 4
-
-
-def full_counters(low: np.ndarray, modulus: int, previous_full: int | None,
-                  previous_sync: np.ndarray, next_sync: np.ndarray,
-                  sync_slot: np.ndarray | None = None) -> np.ndarray:
-    """Full sample counters of one message's frames (in log order, increasing) from their
-    counters modulo ``modulus``.
-
-    ``previous_sync`` / ``next_sync``: SampleCounter of the latest ImuSync before and the
-    first after each frame (``NO_SYNC`` when none). ImuSync names the latest sample sent,
-    so a frame between two syncs has a counter in ``[previous - W, next + W]`` (W =
-    ``SYNC_WINDOW_SAMPLES``, for frames queued out of order). A frame is resolved as the
-    largest counter <= ``next + W`` with its low bits when that interval is shorter than
-    ``modulus``, or when an unbroken run of frames (each the previous + 1) joins it to
-    the last frame before the next sync (``sync_slot``: which sync precedes each frame,
-    frames of one slot lie between the same two syncs). The others follow by continuity
-    from the frame before (each step the forward distance mod ``modulus``, a whole turn
-    when the value repeats), raised by whole turns where they fall below
-    ``previous - W`` (more than ``modulus`` samples lost together with the syncs).
-    """
-    low = np.asarray(low, dtype=np.int64)
-    n = low.size
-    if n == 0:
-        return low.copy()
-    has_previous, has_next = previous_sync != NO_SYNC, next_sync != NO_SYNC
-    upper = next_sync + SYNC_WINDOW_SAMPLES
-    steps = np.mod(np.diff(low), modulus)
-    steps[steps == 0] = modulus
-    narrow = has_previous & (next_sync - previous_sync + 2 * SYNC_WINDOW_SAMPLES < modulus)
-    slot = np.zeros(n, np.int64) if sync_slot is None else np.asarray(sync_slot)
-    run = np.concatenate([[0], np.cumsum(steps != 1)])
-    last_of_slot = np.searchsorted(slot, slot, side="right") - 1
-    resolvable = has_next & (narrow | (run == run[last_of_slot]))
-    resolved = upper - np.mod(upper - low, modulus)
-    distance = np.concatenate([[0], np.cumsum(steps)])  # from frame 0 to frame i
-    anchor = np.maximum.accumulate(np.where(resolvable, np.arange(n), -1))
-    if previous_full is not None:
-        first = previous_full + (int(np.mod(low[0] - previous_full, modulus)) or modulus)
-    elif resolvable.any():
-        k = int(np.argmax(resolvable))
-        first = int(resolved[k] - distance[k])
-    else:
-        first = int(low[0])
-    full = np.where(anchor >= 0, resolved[np.maximum(anchor, 0)] + distance - distance[np.maximum(anchor, 0)],
-                    first + distance)
-    return raise_to_bound(full, np.where(has_previous, previous_sync - SYNC_WINDOW_SAMPLES, NO_SYNC), modulus)
-
-
-def _not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.ndarray:
-    """Bool mask of the frames to keep: a Counter at most ``SYNC_WINDOW_SAMPLES`` behind
-    the last kept one (mod ``modulus``) is an old frame sent again, not a turn ahead."""
-    keep = np.ones(low.size, dtype=bool)
-    for _ in range(SYNC_WINDOW_SAMPLES):  # each pass drops the first frame of every stale run
-        kept = np.flatnonzero(keep)
-        before = np.concatenate([[low[kept[0]] - 1 if previous_low is None else previous_low], low[kept[:-1]]]) \
-            if kept.size else kept
-        behind = np.mod(before - low[kept], modulus)
-        stale = (behind >= 1) & (behind <= SYNC_WINDOW_SAMPLES)
-        if not stale.any():
-            break
-        first_of_run = stale & ~np.concatenate([[False], stale[:-1]])
-        keep[kept[first_of_run]] = False
-    return keep
-
-
-def raise_to_bound(full: np.ndarray, lower_bound: np.ndarray, modulus: int) -> np.ndarray:
-    """Raise each full counter by whole turns of ``modulus`` to reach its lower bound (a
-    non-decreasing bound such as the latest ImuSync), the raise kept for every later
-    counter: a turn lost once (more than ``modulus`` samples missing) stays lost."""
-    if full.size == 0:
-        return full
-    turns = np.maximum(0, -((full - lower_bound) // modulus))  # ceil((bound - full) / modulus)
-    return full + np.maximum.accumulate(turns) * modulus
 
 
 @dataclass
@@ -238,142 +132,10 @@ class _MessageState:
     last_low: int | None = None       # its Counter as sent (mod the Counter's width)
 
 
-class _ImuAssembler:
-    """Joins the frames of one IMU format into complete samples; records why others are missing."""
-
-    def __init__(self, fmt: str, layouts: dict[str, MessageLayout]):
-        self.fmt = fmt
-        self.names = IMU_FORMATS[fmt]
-        self.counter_modulus = 1 << layouts[self.names[0]].signal("Counter").length
-        self.pending: dict[str, dict[str, np.ndarray]] = {n: {} for n in self.names}
-        self.newest = -1
-        self.partial: list[np.ndarray] = []   # counters of samples with some but not all frames
-        self.crc: list[np.ndarray] = []       # counters that a CRC-failed frame probably belonged to
-        self.angle_last: tuple[float, float, float, float] | None = None  # wrapped, unwrapped (outer, inner)
-
-    def add(self, name: str, full: np.ndarray, columns: dict[str, np.ndarray]) -> None:
-        if full.size == 0:
-            return
-        table = dict(columns, full=full)
-        old = self.pending[name]
-        self.pending[name] = table if not old else {k: np.concatenate([old[k], table[k]]) for k in table}
-        self.newest = max(self.newest, int(full[-1]))
-
-    def take(self, final: bool) -> dict[str, np.ndarray] | None:
-        """Complete samples that can no longer gain a frame (all when ``final``), as IMU columns."""
-        lasts = [int(t["full"][-1]) for t in self.pending.values() if t]
-        if not lasts:
-            return None
-        bound = self.newest if final else max(min(lasts) if len(lasts) == len(self.names) else -1,
-                                              self.newest - HOLD_SAMPLES)
-        ready = {}
-        for name, table in self.pending.items():
-            if not table:
-                ready[name] = {"full": np.empty(0, np.int64)}
-                continue
-            n = int(np.searchsorted(table["full"], bound, side="right"))
-            ready[name] = {k: v[:n] for k, v in table.items()}
-            self.pending[name] = {k: v[n:] for k, v in table.items()} if n < len(table["full"]) else {}
-        counters = [ready[n]["full"] for n in self.names]
-        complete = counters[0]
-        for c in counters[1:]:
-            complete = np.intersect1d(complete, c, assume_unique=True)
-        seen = np.unique(np.concatenate(counters))
-        self.partial.append(np.setdiff1d(seen, complete, assume_unique=True))
-        if complete.size == 0:
-            return None
-        rows = {n: {k: v[np.searchsorted(ready[n]["full"], complete)] for k, v in ready[n].items()}
-                for n in self.names}
-        return self._columns(complete, rows)
-
-    def _columns(self, counter: np.ndarray, rows: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        rx_time = np.max([rows[n]["time_s"] for n in self.names], axis=0)
-        if self.fmt == "classic":
-            axes = [rows[n] for n in self.names[:3]]
-            gimbal = rows[self.names[3]]
-            dtheta = np.stack([a["dTheta"] for a in axes], axis=1)
-            dvel = np.stack([a["dVel"] for a in axes], axis=1)
-            gyro_sat = np.stack([a["GyroSat"] for a in axes], axis=1).astype(bool)
-            accel_sat = np.stack([a["AccelSat"] for a in axes], axis=1).astype(bool)
-        else:
-            gimbal = rows["ImuFd"]
-            dtheta = np.stack([gimbal[f"dTheta{a}"] for a in "XYZ"], axis=1)
-            dvel = np.stack([gimbal[f"dVel{a}"] for a in "XYZ"], axis=1)
-            gyro_sat = np.stack([gimbal[f"GyroSat{a}"] for a in "XYZ"], axis=1).astype(bool)
-            accel_sat = np.stack([gimbal[f"AccelSat{a}"] for a in "XYZ"], axis=1).astype(bool)
-        outer, inner = self._unwrap_angles(gimbal["OuterAngle"], gimbal["InnerAngle"])
-        return {"imu_sample_counter": counter, "imu_rx_time_s": rx_time, "imu_dtheta_rad": dtheta,
-                "imu_dvel_mps": dvel, "imu_gyro_sat": gyro_sat, "imu_accel_sat": accel_sat,
-                "gimbal_outer_deg": outer, "gimbal_inner_deg": inner}
-
-    def _unwrap_angles(self, outer: np.ndarray, inner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder angles wrapped to [0, 360) made continuous (steps taken as the shorter way
-        round), carried across chunks; the first angle stays in [0, 360)."""
-        out = []
-        for i, angle in enumerate((outer, inner)):
-            if self.angle_last is None:
-                prev_wrapped, prev_unwrapped = angle[0], angle[0]
-            else:
-                prev_wrapped, prev_unwrapped = self.angle_last[i], self.angle_last[2 + i]
-            steps = np.diff(np.concatenate([[prev_wrapped], angle]))
-            steps = np.mod(steps + 180.0, 360.0) - 180.0
-            out.append(prev_unwrapped + np.cumsum(steps))
-        self.angle_last = (outer[-1], inner[-1], out[0][-1], out[1][-1])
-        return out[0], out[1]
-
-
-def _gap_rows(counters: Iterable[np.ndarray], crc: np.ndarray, partial: np.ndarray):
-    """(start, length, reason) of every run of missing samples between the first and
-    the last sample heard of (kept, partial or CRC-failed), one reason per run."""
-    special = np.union1d(crc, partial)
-    previous = None
-
-    def missing(first: int, last: int):
-        if last < first:
-            return
-        inside = special[(special >= first) & (special <= last)]
-        cursor = first
-        for k in inside.tolist():
-            if k > cursor:
-                yield cursor, k - cursor, "lost"
-            yield k, 1, "crc" if k in crc_set else "counter"
-            cursor = k + 1
-        if cursor <= last:
-            yield cursor, last - cursor + 1, "lost"
-
-    crc_set = set(crc.tolist())
-    for block in counters:
-        if block.size == 0:
-            continue
-        if previous is None and special.size and special[0] < block[0]:
-            previous = int(special[0]) - 1
-        edges = np.concatenate([[block[0] if previous is None else previous], block])
-        jumps = np.nonzero(np.diff(edges) > 1)[0]
-        for j in jumps.tolist():
-            yield from missing(int(edges[j]) + 1, int(edges[j + 1]) - 1)
-        previous = int(block[-1])
-    if previous is not None and special.size and special[-1] > previous:
-        yield from missing(previous + 1, int(special[-1]))
-
-
-def _merge_runs(rows):
-    """Merge adjacent runs of the same reason."""
-    run = None
-    for start, length, reason in rows:
-        if run and run[2] == reason and run[0] + run[1] == start:
-            run = (run[0], run[1] + length, reason)
-            continue
-        if run:
-            yield run
-        run = (start, length, reason)
-    if run:
-        yield run
-
-
 class LogDecoder:
     """Decodes one log to the spool; ``decode_log`` drives it and writes the output."""
 
-    def __init__(self, db, source_log: str, spool: _Spool, keep_imu_messages: bool = True):
+    def __init__(self, db, source_log: str, spool: Spool, keep_imu_messages: bool = True):
         extended = {m.frame_id for m in db.messages if m.is_extended_frame}
         self.layouts = {frame_id | EXTENDED_KEY if frame_id in extended else frame_id: layout
                         for frame_id, layout in database_layouts(db).items()}
@@ -383,70 +145,71 @@ class LogDecoder:
         self.summary = DecodeSummary(source_log=source_log,
                                      integrity={m.name: MessageIntegrity() for m in db.messages})
         self.state = {m.name: _MessageState() for m in db.messages}
-        self.imu: _ImuAssembler | None = None
+        self.imu: ImuAssembler | None = None
         self.latest_sync: int | None = None
         self.carry: dict[str, tuple[dict[str, np.ndarray], np.ndarray]] = {}
         self.frame_index = 0
 
     # -- per chunk ------------------------------------------------------------
-    def consume(self, frames: Iterable[can.Message]) -> None:
-        """Group the frames by ID and process them ``CHUNK_FRAMES`` at a time; the frames
-        read before the iterator raises (a bad log) are processed before it propagates."""
-        groups: dict[int, tuple[list, list, list]] = {}
-        index, in_chunk, chunk_frames = self.frame_index, 0, CHUNK_FRAMES
+    def consume(self, blocks: Iterable[FrameBlock]) -> None:
+        """Process the frames of ``blocks`` ``CHUNK_FRAMES`` (error frames not counted) at a
+        time, grouped by ID; the frames read before the iterator raises (a bad log) are
+        processed before it propagates."""
+        pending: list[tuple[FrameBlock, np.ndarray]] = []
+        in_chunk = 0
         try:
-            for msg in frames:
-                index += 1
-                if msg.is_error_frame:
-                    self.summary.error_frames += 1
-                    continue
-                key = msg.arbitration_id | EXTENDED_KEY if msg.is_extended_id else msg.arbitration_id
-                group = groups.get(key)
-                if group is None:
-                    group = groups[key] = ([], [], [])
-                group[0].append(index - 1)
-                group[1].append(msg.timestamp)
-                group[2].append(msg.data)
-                in_chunk += 1
-                if in_chunk >= chunk_frames:
-                    self.frame_index = index
-                    self._process(groups)
-                    groups, in_chunk = {}, 0
+            for block in blocks:
+                index = self.frame_index + np.arange(len(block), dtype=np.int64)
+                self.frame_index += len(block)
+                error = block.has(ERROR)
+                if error.any():
+                    self.summary.error_frames += int(np.count_nonzero(error))
+                    block, index = block.take(~error), index[~error]
+                while len(block):
+                    room = CHUNK_FRAMES - in_chunk
+                    pending.append((block.take(slice(0, room)), index[:room]))
+                    in_chunk += len(pending[-1][1])
+                    block, index = block.take(slice(room, None)), index[room:]
+                    if in_chunk >= CHUNK_FRAMES:
+                        self._process(*_joined(pending))
+                        pending, in_chunk = [], 0
         finally:
-            self.frame_index = index
-            if groups:
-                self._process(groups)
+            self.summary.frames_read = self.frame_index
+            if pending:
+                self._process(*_joined(pending))
 
-    def _process(self, groups: dict[int, tuple[list, list, list]]) -> None:
+    def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
-        self.summary.frames_read = self.frame_index
+        keys = block.arbitration_id.astype(np.int64) | np.where(block.has(EXTENDED), EXTENDED_KEY, 0)
+        order = np.argsort(keys, kind="stable")
+        unique, first, counts = np.unique(keys[order], return_index=True, return_counts=True)
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
-        for key, (index, times, datas) in groups.items():
+        for k in np.argsort(order[first], kind="stable").tolist():   # IDs in order of first appearance
+            key, rows = int(unique[k]), order[first[k]: first[k] + counts[k]]
             layout = self.layouts.get(key)
             if layout is None:
                 frame_id = key & 0x1FFFFFFF
-                self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + len(index)
+                self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + int(counts[k])
                 continue
-            good[layout.name], bad_crc_index[layout.name] = self._check_and_decode(layout, index, times, datas)
+            good[layout.name], bad_crc_index[layout.name] = self._check_and_decode(
+                layout, index[rows], block.timestamp_s[rows], block.length[rows], block.payload[rows])
         self._imu(good, bad_crc_index)
         for name, table in good.items():
-            if self.keep_imu_messages or name not in IMU_FORMATS["classic"] + IMU_FORMATS["fd"]:
+            if self.keep_imu_messages or name not in IMU_MESSAGES:
                 self.spool.append(f"msg.{name}.time_s", table["time_s"])
                 for signal in self.by_name[name].signals:
                     self.spool.append(f"msg.{name}.{signal.name}", table[signal.name])
 
-    def _check_and_decode(self, layout: MessageLayout, index: list, times: list, datas: list):
+    def _check_and_decode(self, layout: MessageLayout, index: np.ndarray, times: np.ndarray, lengths: np.ndarray,
+                          payload: np.ndarray):
         counts = self.summary.integrity[layout.name]
         counts.frames += len(index)
-        lengths = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
         right_length = lengths == layout.length
         counts.length_errors += int(np.count_nonzero(~right_length))
-        if not right_length.all():
-            datas = [d for d, ok in zip(datas, right_length) if ok]
-        index = np.asarray(index, dtype=np.int64)[right_length]
-        times = np.asarray(times, dtype=np.float64)[right_length]
-        payloads = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(-1, layout.length)
+        index, times = index[right_length], times[right_length]
+        payloads = (np.ascontiguousarray(payload[right_length, : layout.length]) if payload.shape[1] >= layout.length
+                    else np.empty((0, layout.length), np.uint8))
         crc_good = batch_crc_ok(layout.frame_id, payloads)
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
@@ -537,7 +300,7 @@ class LogDecoder:
 
         A stale frame (an old frame sent again) is dropped: between two ImuSync close enough
         to place it for certain, by its placement (not newer than a frame already placed);
-        elsewhere also by a Counter a little behind the frame before (``_not_stale``; after
+        elsewhere also by a Counter a little behind the frame before (``not_stale``; after
         a loss of 4032 to 4095 samples without syncs that drops up to a sync interval of
         good frames too, which then show as a gap). Placing again without the dropped
         frames keeps the continuity right.
@@ -546,7 +309,7 @@ class LogDecoder:
         previous, following, _ = bounds
         between_close_syncs = ((previous != NO_SYNC) & has_next &
                                (following - previous + 2 * SYNC_WINDOW_SAMPLES < self.imu.counter_modulus))
-        keep = _not_stale(low, self.imu.counter_modulus, state.last_low) | between_close_syncs
+        keep = not_stale(low, self.imu.counter_modulus, state.last_low) | between_close_syncs
         floor = -1 if state.last_full is None else state.last_full
         for _ in range(8):
             full = full_counters(low[keep], self.imu.counter_modulus, state.last_full,
@@ -567,7 +330,7 @@ class LogDecoder:
         if not any(present.values()):
             return False
         fmt = max(present, key=present.get)
-        self.imu = _ImuAssembler(fmt, self.by_name)
+        self.imu = ImuAssembler(fmt, self.by_name)
         self.summary.imu_format = fmt
         other = "fd" if fmt == "classic" else "classic"
         if present[other]:
@@ -609,20 +372,17 @@ class LogDecoder:
             self._imu({}, {}, final=True)
 
 
-def _imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
-    """dtype and trailing shape of every spooled IMU column (imu_time_s is derived)."""
-    return {"imu_sample_counter": ("int64", ()), "imu_rx_time_s": ("float64", ()),
-            "imu_dtheta_rad": ("float64", (3,)), "imu_dvel_mps": ("float64", (3,)),
-            "imu_gyro_sat": ("bool", (3,)), "imu_accel_sat": ("bool", (3,)),
-            "gimbal_outer_deg": ("float64", ()), "gimbal_inner_deg": ("float64", ())}
-
-
-def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages: bool = True) -> DecodeSummary:
+def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages: bool = True,
+               follow: Follow | None = None, python_can: bool = False) -> DecodeSummary:
     """Decode ``log_path`` into ``out_path`` (``.npz``, or ``.csv`` for one CSV per table).
 
-    A log that stops early (``LogReadError``) is decoded up to there, the outputs are
-    written and ``summary.stopped_at`` says where and why. Each output is written to a
-    temporary name and renamed when complete, so nothing half-written replaces a file.
+    The log is read block by block (``host_tools.canbus.blocks.open_log``: the vectorised
+    readers for .blf and .log, python-can's for the rest, or python-can's for all with
+    ``python_can``); ``follow`` decodes a log still being written. A log that stops early
+    (``LogReadError``) is decoded up to there, the outputs are written and
+    ``summary.stopped_at`` says where and why; damaged stretches the reader skipped are
+    in ``summary.damaged``. Each output is written to a temporary name and renamed when
+    complete, so nothing half-written replaces a file.
     """
     out_path = Path(out_path)
     kind = out_path.suffix.lower()
@@ -630,41 +390,33 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
         raise UsageError(f"{out_path}: the output must end in .npz or .csv")
     if not out_path.parent.is_dir():
         raise UsageError(f"{out_path.parent}: no such directory")
+    reader = open_log(log_path, follow=follow, python_can=python_can)
     try:
         spool_dir = tempfile.TemporaryDirectory(dir=out_path.parent, prefix=f".{out_path.name}.")
     except OSError as exc:
         raise CommandError(f"{out_path.parent}: cannot write there: {exc.strerror or exc}") from None
     with spool_dir as tmp:
-        spool = _Spool(Path(tmp))
-        for key, (dtype, tail) in _imu_columns().items():
+        spool = Spool(Path(tmp))
+        for key, (dtype, tail) in imu_columns().items():
             spool.ensure(key, dtype, tail)
         decoder = LogDecoder(db, str(log_path), spool, keep_imu_messages)
         try:
-            decoder.consume(read_log(log_path))
+            decoder.consume(reader)
         except LogReadError as exc:
             decoder.summary.stopped_at = str(exc)
+        decoder.summary.damaged = list(reader.damaged)
         decoder.finish()
         summary = decoder.summary
-        gaps = _gap_table(spool, decoder.imu)
+        gaps = gap_table(spool.blocks("imu_sample_counter"), decoder.imu)
         summary.samples = spool.columns["imu_sample_counter"][2]
         summary.gaps = len(gaps[0])
         summary.missing_by_reason = {r: int(gaps[1][gaps[2] == r].sum()) for r in ("lost", "crc", "counter")}
         scalars = _scalars(db, summary, gaps)
         if kind == ".npz":
-            summary.outputs = [_write_npz(out_path, scalars, spool, summary.imu_rate_hz)]
+            summary.outputs = [write_npz(out_path, scalars, spool, summary.imu_rate_hz)]
         else:
-            summary.outputs = _write_csvs(out_path, scalars, spool, summary.imu_rate_hz)
+            summary.outputs = write_csvs(out_path, scalars, spool, summary.imu_rate_hz)
     return summary
-
-
-def _gap_table(spool: _Spool, imu: _ImuAssembler | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if imu is None:
-        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, "<U7")
-    crc = np.unique(np.concatenate(imu.crc)) if imu.crc else np.empty(0, np.int64)
-    partial = np.unique(np.concatenate(imu.partial)) if imu.partial else np.empty(0, np.int64)
-    rows = list(_merge_runs(_gap_rows(spool.blocks("imu_sample_counter"), crc, partial)))
-    return (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
-            np.array([r[2] for r in rows], "<U7"))
 
 
 def _scalars(db, summary: DecodeSummary, gaps) -> dict[str, np.ndarray]:
@@ -680,108 +432,15 @@ def _scalars(db, summary: DecodeSummary, gaps) -> dict[str, np.ndarray]:
     out["dbc_version"] = np.array(db.version or "")
     out["source_log"] = np.array(summary.source_log)
     out["decode_stopped_at"] = np.array(summary.stopped_at)
+    out["decode_damaged"] = np.int64(len(summary.damaged))
     return out
 
 
-def _column_blocks(spool: _Spool, key: str, rate_hz: float) -> Iterator[np.ndarray]:
-    """The spooled column ``key`` block by block; ``imu_time_s`` derived from the counter."""
-    if key == "imu_time_s":
-        for block in spool.blocks("imu_sample_counter"):
-            yield (block + 1) / rate_hz
-    else:
-        yield from spool.blocks(key)
-
-
-def _output_keys(spool: _Spool) -> list[str]:
-    imu = ["imu_sample_counter", "imu_time_s", *(k for k in _imu_columns() if k != "imu_sample_counter")]
-    return imu + [k for k in spool.columns if k not in imu]
-
-
-def _shape(spool: _Spool, key: str) -> tuple[np.dtype, tuple[int, ...]]:
-    if key == "imu_time_s":
-        return np.dtype(np.float64), (spool.columns["imu_sample_counter"][2],)
-    dtype, tail, rows = spool.columns[key]
-    return dtype, (rows, *tail)
-
-
-def _write_npz(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_hz: float) -> Path:
-    """An ``np.load``-able .npz (stored, zip64), each spooled column streamed in blocks."""
-    partial = path.with_name(path.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
-        for key, value in scalars.items():
-            with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asarray(value), allow_pickle=False)
-        for key in _output_keys(spool):
-            dtype, shape = _shape(spool, key)
-            header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
-            with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array_header_2_0(f, header)
-                if key == "imu_time_s":
-                    for block in _column_blocks(spool, key, rate_hz):
-                        f.write(block.tobytes())
-                else:
-                    with open(spool.raw_file(key), "rb") as raw:
-                        shutil.copyfileobj(raw, f, 16 << 20)
-    os.replace(partial, path)
-    return path
-
-
-_IMU_CSV = (("imu_sample_counter", ["sample_counter"]), ("imu_time_s", ["time_s"]),
-            ("imu_rx_time_s", ["rx_time_s"]),
-            ("imu_dtheta_rad", ["dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"]),
-            ("imu_dvel_mps", ["dvel_x_mps", "dvel_y_mps", "dvel_z_mps"]),
-            ("imu_gyro_sat", ["gyro_sat_x", "gyro_sat_y", "gyro_sat_z"]),
-            ("imu_accel_sat", ["accel_sat_x", "accel_sat_y", "accel_sat_z"]),
-            ("gimbal_outer_deg", ["gimbal_outer_deg"]), ("gimbal_inner_deg", ["gimbal_inner_deg"]))
-
-
-def _write_table_csv(path: Path, header: list[str], keys: list[str], spool: _Spool, rate_hz: float) -> Path:
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "w", newline="") as f:
-        f.write(",".join(header) + "\n")
-        streams = [_column_blocks(spool, key, rate_hz) for key in keys]
-        for blocks in zip(*streams):
-            columns = [b.reshape(len(b), -1) for b in blocks]
-            formats = [("%d" if c.dtype.kind in "biu" else "%.17g") for c in columns for _ in range(c.shape[1])]
-            np.savetxt(f, np.hstack([c.astype(np.float64) for c in columns]), fmt=formats, delimiter=",")
-    os.replace(partial, path)
-    return path
-
-
-def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_hz: float) -> list[Path]:
-    """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars)."""
-    base = path.with_suffix("")
-    written = [_write_table_csv(base.with_name(base.name + ".imu.csv"), [h for _, hs in _IMU_CSV for h in hs],
-                                [k for k, _ in _IMU_CSV], spool, rate_hz)]
-    gaps = base.with_name(base.name + ".gaps.csv")
-    with open(gaps.with_name(gaps.name + ".partial"), "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["start_counter", "length", "reason"])
-        writer.writerows(zip(scalars["gap_start_counter"].tolist(), scalars["gap_length"].tolist(),
-                             scalars["gap_reason"].tolist()))
-    os.replace(gaps.with_name(gaps.name + ".partial"), gaps)
-    written.append(gaps)
-    messages: dict[str, list[str]] = {}
-    for key in spool.columns:
-        if key.startswith("msg."):
-            _, name, signal = key.split(".", 2)
-            messages.setdefault(name, []).append(signal)
-    for name, signals in messages.items():
-        ordered = ["time_s"] + [s for s in signals if s != "time_s"]
-        written.append(_write_table_csv(base.with_name(f"{base.name}.{name}.csv"), ordered,
-                                        [f"msg.{name}.{s}" for s in ordered], spool, rate_hz))
-    summary = base.with_name(base.name + ".summary.csv")
-    with open(summary.with_name(summary.name + ".partial"), "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["key", "value"])
-        for key, value in scalars.items():
-            if value.ndim == 0:
-                writer.writerow([key, value.item()])
-        for frame_id, count in zip(scalars["unknown_ids"].tolist(), scalars["unknown_counts"].tolist()):
-            writer.writerow([f"unknown.0x{frame_id:X}", count])
-    os.replace(summary.with_name(summary.name + ".partial"), summary)
-    written.append(summary)
-    return written
+def _joined(pieces: list[tuple[FrameBlock, np.ndarray]]) -> tuple[FrameBlock, np.ndarray]:
+    """One block (and its frame indices) of the pieces of a chunk."""
+    if len(pieces) == 1:
+        return pieces[0]
+    return concatenate([b for b, _ in pieces]), np.concatenate([i for _, i in pieces])
 
 
 def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:

@@ -13,13 +13,8 @@ from pathlib import Path
 import can
 import pytest
 
-from host_tools.canbus.logs import (
-    CRASH_SAFE_SUFFIXES,
-    SUPPORTED_SUFFIXES,
-    LogReadError,
-    LogRecorder,
-    read_log,
-)
+from host_tools.canbus.formats import CRASH_SAFE_SUFFIXES, SUPPORTED_SUFFIXES
+from host_tools.canbus.logs import LogReadError, LogRecorder, read_log
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database
 from host_tools.contract.e2e import crc_ok
 from host_tools.exceptions import UsageError

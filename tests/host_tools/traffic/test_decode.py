@@ -7,7 +7,8 @@ from host_tools.cli import main
 from host_tools.contract.dbc import load_database
 from host_tools.contract.e2e import crc_ok
 from host_tools.traffic.decode import decoder as decode_module
-from host_tools.traffic.decode.decoder import NO_SYNC, decode_log, full_counters, raise_to_bound
+from host_tools.traffic.decode.counters import NO_SYNC, full_counters, raise_to_bound
+from host_tools.traffic.decode.decoder import decode_log
 from tests.helpers.synth_frames import IMU_CLASSIC, encoded_frame, imu_payloads, imu_stream
 
 DB = load_database()

@@ -1,0 +1,84 @@
+"""Sample counters: the IMU frames' wrapped Counter unwrapped to the full sample counter,
+bounded by the ImuSync frames around each frame (see ``full_counters``), and stale
+re-sends told from frames a turn ahead (``not_stale``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SYNC_WINDOW_SAMPLES = 64      # frames of samples up to this far before an ImuSync may still follow it
+NO_SYNC = np.iinfo(np.int64).min // 4
+
+
+def full_counters(low: np.ndarray, modulus: int, previous_full: int | None,
+                  previous_sync: np.ndarray, next_sync: np.ndarray,
+                  sync_slot: np.ndarray | None = None) -> np.ndarray:
+    """Full sample counters of one message's frames (in log order, increasing) from their
+    counters modulo ``modulus``.
+
+    ``previous_sync`` / ``next_sync``: SampleCounter of the latest ImuSync before and the
+    first after each frame (``NO_SYNC`` when none). ImuSync names the latest sample sent,
+    so a frame between two syncs has a counter in ``[previous - W, next + W]`` (W =
+    ``SYNC_WINDOW_SAMPLES``, for frames queued out of order). A frame is resolved as the
+    largest counter <= ``next + W`` with its low bits when that interval is shorter than
+    ``modulus``, or when an unbroken run of frames (each the previous + 1) joins it to
+    the last frame before the next sync (``sync_slot``: which sync precedes each frame,
+    frames of one slot lie between the same two syncs). The others follow by continuity
+    from the frame before (each step the forward distance mod ``modulus``, a whole turn
+    when the value repeats), raised by whole turns where they fall below
+    ``previous - W`` (more than ``modulus`` samples lost together with the syncs).
+    """
+    low = np.asarray(low, dtype=np.int64)
+    n = low.size
+    if n == 0:
+        return low.copy()
+    has_previous, has_next = previous_sync != NO_SYNC, next_sync != NO_SYNC
+    upper = next_sync + SYNC_WINDOW_SAMPLES
+    steps = np.mod(np.diff(low), modulus)
+    steps[steps == 0] = modulus
+    narrow = has_previous & (next_sync - previous_sync + 2 * SYNC_WINDOW_SAMPLES < modulus)
+    slot = np.zeros(n, np.int64) if sync_slot is None else np.asarray(sync_slot)
+    run = np.concatenate([[0], np.cumsum(steps != 1)])
+    last_of_slot = np.searchsorted(slot, slot, side="right") - 1
+    resolvable = has_next & (narrow | (run == run[last_of_slot]))
+    resolved = upper - np.mod(upper - low, modulus)
+    distance = np.concatenate([[0], np.cumsum(steps)])  # from frame 0 to frame i
+    anchor = np.maximum.accumulate(np.where(resolvable, np.arange(n), -1))
+    if previous_full is not None:
+        first = previous_full + (int(np.mod(low[0] - previous_full, modulus)) or modulus)
+    elif resolvable.any():
+        k = int(np.argmax(resolvable))
+        first = int(resolved[k] - distance[k])
+    else:
+        first = int(low[0])
+    full = np.where(anchor >= 0, resolved[np.maximum(anchor, 0)] + distance - distance[np.maximum(anchor, 0)],
+                    first + distance)
+    return raise_to_bound(full, np.where(has_previous, previous_sync - SYNC_WINDOW_SAMPLES, NO_SYNC), modulus)
+
+
+def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.ndarray:
+    """Bool mask of the frames to keep: a Counter at most ``SYNC_WINDOW_SAMPLES`` behind
+    the last kept one (mod ``modulus``) is an old frame sent again, not a turn ahead."""
+    keep = np.ones(low.size, dtype=bool)
+    for _ in range(SYNC_WINDOW_SAMPLES):  # each pass drops the first frame of every stale run
+        kept = np.flatnonzero(keep)
+        before = np.concatenate([[low[kept[0]] - 1 if previous_low is None else previous_low], low[kept[:-1]]]) \
+            if kept.size else kept
+        behind = np.mod(before - low[kept], modulus)
+        stale = (behind >= 1) & (behind <= SYNC_WINDOW_SAMPLES)
+        if not stale.any():
+            break
+        first_of_run = stale & ~np.concatenate([[False], stale[:-1]])
+        keep[kept[first_of_run]] = False
+    return keep
+
+
+def raise_to_bound(full: np.ndarray, lower_bound: np.ndarray, modulus: int) -> np.ndarray:
+    """Raise each full counter by whole turns of ``modulus`` to reach its lower bound (a
+    non-decreasing bound such as the latest ImuSync), the raise kept for every later
+    counter: a turn lost once (more than ``modulus`` samples missing) stays lost."""
+    if full.size == 0:
+        return full
+    turns = np.maximum(0, -((full - lower_bound) // modulus))  # ceil((bound - full) / modulus)
+    return full + np.maximum.accumulate(turns) * modulus

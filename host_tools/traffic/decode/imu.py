@@ -1,0 +1,165 @@
+"""IMU reassembly: the frames of one IMU format joined into complete samples on their
+full sample counter, and the gap table of the samples missing (reason lost, crc or counter).
+
+Classic: ImuClassicX/Y/Z and ImuClassicGimbal of one sample share its counter; a sample
+is kept only when all four frames are present and intact. FD: ImuFd carries the whole
+sample. A missing sample is never filled. Gimbal angles are unwrapped across chunks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from host_tools.contract.layouts import MessageLayout
+
+HOLD_SAMPLES = 4096           # a sample this far behind the newest one is final even if a stream stalls
+
+IMU_FORMATS = {
+    "classic": ("ImuClassicX", "ImuClassicY", "ImuClassicZ", "ImuClassicGimbal"),
+    "fd": ("ImuFd",),
+}
+IMU_MESSAGES = IMU_FORMATS["classic"] + IMU_FORMATS["fd"]
+
+
+class ImuAssembler:
+    """Joins the frames of one IMU format into complete samples; records why others are missing."""
+
+    def __init__(self, fmt: str, layouts: dict[str, MessageLayout]):
+        self.fmt = fmt
+        self.names = IMU_FORMATS[fmt]
+        self.counter_modulus = 1 << layouts[self.names[0]].signal("Counter").length
+        self.pending: dict[str, dict[str, np.ndarray]] = {n: {} for n in self.names}
+        self.newest = -1
+        self.partial: list[np.ndarray] = []   # counters of samples with some but not all frames
+        self.crc: list[np.ndarray] = []       # counters that a CRC-failed frame probably belonged to
+        self.angle_last: tuple[float, float, float, float] | None = None  # wrapped, unwrapped (outer, inner)
+
+    def add(self, name: str, full: np.ndarray, columns: dict[str, np.ndarray]) -> None:
+        if full.size == 0:
+            return
+        table = dict(columns, full=full)
+        old = self.pending[name]
+        self.pending[name] = table if not old else {k: np.concatenate([old[k], table[k]]) for k in table}
+        self.newest = max(self.newest, int(full[-1]))
+
+    def take(self, final: bool) -> dict[str, np.ndarray] | None:
+        """Complete samples that can no longer gain a frame (all when ``final``), as IMU columns."""
+        lasts = [int(t["full"][-1]) for t in self.pending.values() if t]
+        if not lasts:
+            return None
+        bound = self.newest if final else max(min(lasts) if len(lasts) == len(self.names) else -1,
+                                              self.newest - HOLD_SAMPLES)
+        ready = {}
+        for name, table in self.pending.items():
+            if not table:
+                ready[name] = {"full": np.empty(0, np.int64)}
+                continue
+            n = int(np.searchsorted(table["full"], bound, side="right"))
+            ready[name] = {k: v[:n] for k, v in table.items()}
+            self.pending[name] = {k: v[n:] for k, v in table.items()} if n < len(table["full"]) else {}
+        counters = [ready[n]["full"] for n in self.names]
+        complete = counters[0]
+        for c in counters[1:]:
+            complete = np.intersect1d(complete, c, assume_unique=True)
+        seen = np.unique(np.concatenate(counters))
+        self.partial.append(np.setdiff1d(seen, complete, assume_unique=True))
+        if complete.size == 0:
+            return None
+        rows = {n: {k: v[np.searchsorted(ready[n]["full"], complete)] for k, v in ready[n].items()}
+                for n in self.names}
+        return self._columns(complete, rows)
+
+    def _columns(self, counter: np.ndarray, rows: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        rx_time = np.max([rows[n]["time_s"] for n in self.names], axis=0)
+        if self.fmt == "classic":
+            axes = [rows[n] for n in self.names[:3]]
+            gimbal = rows[self.names[3]]
+            dtheta = np.stack([a["dTheta"] for a in axes], axis=1)
+            dvel = np.stack([a["dVel"] for a in axes], axis=1)
+            gyro_sat = np.stack([a["GyroSat"] for a in axes], axis=1).astype(bool)
+            accel_sat = np.stack([a["AccelSat"] for a in axes], axis=1).astype(bool)
+        else:
+            gimbal = rows["ImuFd"]
+            dtheta = np.stack([gimbal[f"dTheta{a}"] for a in "XYZ"], axis=1)
+            dvel = np.stack([gimbal[f"dVel{a}"] for a in "XYZ"], axis=1)
+            gyro_sat = np.stack([gimbal[f"GyroSat{a}"] for a in "XYZ"], axis=1).astype(bool)
+            accel_sat = np.stack([gimbal[f"AccelSat{a}"] for a in "XYZ"], axis=1).astype(bool)
+        outer, inner = self._unwrap_angles(gimbal["OuterAngle"], gimbal["InnerAngle"])
+        return {"imu_sample_counter": counter, "imu_rx_time_s": rx_time, "imu_dtheta_rad": dtheta,
+                "imu_dvel_mps": dvel, "imu_gyro_sat": gyro_sat, "imu_accel_sat": accel_sat,
+                "gimbal_outer_deg": outer, "gimbal_inner_deg": inner}
+
+    def _unwrap_angles(self, outer: np.ndarray, inner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder angles wrapped to [0, 360) made continuous (steps taken as the shorter way
+        round), carried across chunks; the first angle stays in [0, 360)."""
+        out = []
+        for i, angle in enumerate((outer, inner)):
+            if self.angle_last is None:
+                prev_wrapped, prev_unwrapped = angle[0], angle[0]
+            else:
+                prev_wrapped, prev_unwrapped = self.angle_last[i], self.angle_last[2 + i]
+            steps = np.diff(np.concatenate([[prev_wrapped], angle]))
+            steps = np.mod(steps + 180.0, 360.0) - 180.0
+            out.append(prev_unwrapped + np.cumsum(steps))
+        self.angle_last = (outer[-1], inner[-1], out[0][-1], out[1][-1])
+        return out[0], out[1]
+
+
+def _gap_rows(counters: Iterable[np.ndarray], crc: np.ndarray, partial: np.ndarray):
+    """(start, length, reason) of every run of missing samples between the first and
+    the last sample heard of (kept, partial or CRC-failed), one reason per run."""
+    special = np.union1d(crc, partial)
+    previous = None
+
+    def missing(first: int, last: int):
+        if last < first:
+            return
+        inside = special[(special >= first) & (special <= last)]
+        cursor = first
+        for k in inside.tolist():
+            if k > cursor:
+                yield cursor, k - cursor, "lost"
+            yield k, 1, "crc" if k in crc_set else "counter"
+            cursor = k + 1
+        if cursor <= last:
+            yield cursor, last - cursor + 1, "lost"
+
+    crc_set = set(crc.tolist())
+    for block in counters:
+        if block.size == 0:
+            continue
+        if previous is None and special.size and special[0] < block[0]:
+            previous = int(special[0]) - 1
+        edges = np.concatenate([[block[0] if previous is None else previous], block])
+        jumps = np.nonzero(np.diff(edges) > 1)[0]
+        for j in jumps.tolist():
+            yield from missing(int(edges[j]) + 1, int(edges[j + 1]) - 1)
+        previous = int(block[-1])
+    if previous is not None and special.size and special[-1] > previous:
+        yield from missing(previous + 1, int(special[-1]))
+
+
+def _merge_runs(rows):
+    """Merge adjacent runs of the same reason."""
+    run = None
+    for start, length, reason in rows:
+        if run and run[2] == reason and run[0] + run[1] == start:
+            run = (run[0], run[1] + length, reason)
+            continue
+        if run:
+            yield run
+        run = (start, length, reason)
+    if run:
+        yield run
+
+
+def gap_table(counter_blocks: Iterable[np.ndarray], imu: ImuAssembler | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if imu is None:
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, "<U7")
+    crc = np.unique(np.concatenate(imu.crc)) if imu.crc else np.empty(0, np.int64)
+    partial = np.unique(np.concatenate(imu.partial)) if imu.partial else np.empty(0, np.int64)
+    rows = list(_merge_runs(_gap_rows(counter_blocks, crc, partial)))
+    return (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
+            np.array([r[2] for r in rows], "<U7"))

@@ -83,7 +83,7 @@ def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
 
 def _rows(arr: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
     """The ``width`` bytes at each offset, as an (m, width) array (zeros past the end of ``arr``)."""
-    if offsets.size and int(offsets.max()) + width > arr.size:
+    if arr.size < width or (offsets.size and int(offsets.max()) + width > arr.size):
         arr = np.concatenate([arr, np.zeros(width, np.uint8)])
     return np.lib.stride_tricks.sliding_window_view(arr, width)[offsets]
 

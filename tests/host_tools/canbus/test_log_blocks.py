@@ -1,0 +1,280 @@
+"""The vectorised readers (canbus.blf_blocks, canbus.candump_blocks) against python-can's
+own readers, field for field, on random frames written by python-can's own writers:
+every kind of frame, containers split anywhere, cut files, damaged lines and containers."""
+
+import io
+import struct
+import zlib
+
+import can
+import numpy as np
+import pytest
+from can.io.blf import (
+    CAN_FD_MSG_64_STRUCT,
+    CAN_MSG_STRUCT,
+    FILE_HEADER_SIZE,
+    LOG_CONTAINER_STRUCT,
+    OBJ_HEADER_BASE_STRUCT,
+    OBJ_HEADER_V1_STRUCT,
+    OBJ_HEADER_V2_STRUCT,
+)
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from host_tools.canbus.blf_blocks import BlfBlocks
+from host_tools.canbus.blocks import open_log
+from host_tools.canbus.candump_blocks import CandumpBlocks
+from host_tools.canbus.frames import FrameBlock, LogReadError, concatenate
+from host_tools.canbus.logs import read_log
+
+FD_LENGTHS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
+
+
+@st.composite
+def frames(draw, max_size=60):
+    """Random python-can messages: classic, extended, CAN FD with and without BRS/ESI,
+    remote, error frames, sent and received, timestamps stepping (sometimes back)."""
+    specs = draw(st.lists(st.tuples(
+        st.sampled_from(["classic", "extended", "fd", "remote", "error"]),
+        st.integers(0, 0x1FFFFFFF), st.binary(max_size=64), st.booleans(), st.booleans(),
+        st.floats(-0.001, 0.5, allow_nan=False), st.integers(0, 15)), min_size=1, max_size=max_size))
+    t = draw(st.sampled_from([0.0, 12.5, 1.7e9, 1797268352.368925]))
+    out = []
+    for kind, can_id, data, flag_a, flag_b, dt, dlc in specs:
+        t = max(t + dt, 0.0)
+        if kind == "classic":
+            out.append(can.Message(timestamp=t, arbitration_id=can_id & 0x7FF, is_extended_id=False,
+                                   data=data[:8], is_rx=flag_a))
+        elif kind == "extended":
+            out.append(can.Message(timestamp=t, arbitration_id=can_id, is_extended_id=True, data=data[:8]))
+        elif kind == "fd":
+            size = max(n for n in FD_LENGTHS if n <= len(data))
+            out.append(can.Message(timestamp=t, arbitration_id=can_id & 0x7FF, is_extended_id=False, is_fd=True,
+                                   bitrate_switch=flag_a, error_state_indicator=flag_b, data=data[:size]))
+        elif kind == "remote":
+            out.append(can.Message(timestamp=t, arbitration_id=can_id & 0x7FF, is_extended_id=flag_a,
+                                   is_remote_frame=True, dlc=min(dlc, 8)))
+        else:
+            out.append(can.Message(timestamp=t, is_error_frame=True, arbitration_id=can_id & 0x7FF,
+                                   dlc=min(dlc, 8), data=data[:8].ljust(8, b"\0")))
+    return out
+
+
+def assert_same(got: FrameBlock, ref: FrameBlock):
+    assert len(got) == len(ref)
+    for name in ("timestamp_s", "arbitration_id", "flags", "dlc", "length"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    assert [got.data(i) for i in range(len(got))] == [ref.data(i) for i in range(len(ref))]
+
+
+def _write_blf(path, messages, container_bytes=128 * 1024, level=-1, flush_every=None):
+    with can.BLFWriter(path, max_container_size=container_bytes, compression_level=level) as writer:
+        for i, msg in enumerate(messages):
+            writer.on_message_received(msg)
+            if flush_every and (i + 1) % flush_every == 0:
+                writer._flush()  # noqa: SLF001 - what the recorder does every second
+
+
+def _write_log(path, messages):
+    with can.CanutilsLogWriter(path) as writer:
+        for msg in messages:
+            writer.on_message_received(msg)
+
+
+def _read(reader) -> FrameBlock:
+    return concatenate(list(reader))
+
+
+settings.register_profile("readers", max_examples=60, deadline=None,
+                          suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@settings(settings.get_profile("readers"))
+@given(messages=frames(), container=st.sampled_from([64, 200, 1000, 128 * 1024]), level=st.sampled_from([0, 1, 6]))
+def test_blf_reader_equals_python_can(tmp_path_factory, messages, container, level):
+    path = tmp_path_factory.mktemp("blf") / "x.blf"
+    _write_blf(path, messages, container, level)   # small containers: objects cut across containers
+    assert_same(_read(BlfBlocks(path, group_bytes=container * 3)), FrameBlock.from_messages(can.BLFReader(path)))
+
+
+@settings(settings.get_profile("readers"))
+@given(messages=frames())
+def test_candump_reader_equals_python_can(tmp_path_factory, messages):
+    path = tmp_path_factory.mktemp("log") / "x.log"
+    _write_log(path, messages)
+    reader = CandumpBlocks(path, block_bytes=97)   # blocks cut inside lines too
+    assert_same(_read(reader), FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    assert reader.damaged == []
+
+
+def _python_can_prefix(path):
+    """python-can's path (read_log): the frames, and the LogReadError's frame index (or None)."""
+    got = []
+    try:
+        got.extend(read_log(path))
+    except LogReadError as exc:
+        return FrameBlock.from_messages(got), exc.frame_index
+    return FrameBlock.from_messages(got), None
+
+
+def _vector_prefix(reader):
+    blocks = []
+    try:
+        blocks.extend(reader)
+    except LogReadError as exc:
+        return concatenate(blocks), exc.frame_index
+    return concatenate(blocks), None
+
+
+@settings(settings.get_profile("readers"))
+@given(messages=frames(max_size=120), cut=st.floats(0.0, 1.0), suffix=st.sampled_from([".blf", ".log"]))
+def test_a_cut_file_reads_as_python_can_reads_it(tmp_path_factory, messages, cut, suffix):
+    path = tmp_path_factory.mktemp("cut") / f"x{suffix}"
+    if suffix == ".blf":
+        _write_blf(path, messages, 300, 6)
+    else:
+        _write_log(path, messages)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * cut)])
+    ref, ref_stop = _python_can_prefix(path)
+    got, got_stop = _vector_prefix(BlfBlocks(path) if suffix == ".blf" else CandumpBlocks(path))
+    assert_same(got, ref)
+    assert got_stop == ref_stop
+
+
+def _python_can_per_line(text: bytes) -> tuple[FrameBlock, int]:
+    """python-can's CanutilsLogReader on each line alone: (the frames, the lines it rejects)."""
+    out, rejected = [], 0
+    for line in text.split(b"\n")[:-1]:
+        try:
+            out.extend(can.CanutilsLogReader(io.StringIO(line.decode("utf-8") + "\n", newline=None)))
+        except Exception:  # noqa: BLE001 - a damaged line
+            rejected += 1
+    return FrameBlock.from_messages(out), rejected
+
+
+@settings(settings.get_profile("readers"))
+@given(messages=frames(), damage=st.lists(st.tuples(st.integers(0, 10**6), st.binary(min_size=1, max_size=4)),
+                                          min_size=1, max_size=5))
+def test_damaged_lines_are_skipped_and_the_rest_read_as_python_can_reads_each_line(tmp_path_factory, messages,
+                                                                                   damage):
+    path = tmp_path_factory.mktemp("bad") / "x.log"
+    _write_log(path, messages)
+    data = bytearray(path.read_bytes())
+    for at, garbage in damage:   # overwrite bytes anywhere (newlines kept: the last line stays whole)
+        at %= len(data) - 1
+        k = min(len(garbage), len(data) - 1 - at)
+        data[at: at + k] = bytes(b if b != 10 else 32 for b in garbage[:k])
+    path.write_bytes(bytes(data))
+    reader = CandumpBlocks(path)
+    got = _read(reader)
+    ref, rejected = _python_can_per_line(bytes(data))
+    assert_same(got, ref)
+    assert len(reader.damaged) == rejected
+
+
+def test_odd_but_valid_candump_lines_read_as_python_can_reads_them(tmp_path):
+    text = ("(1.5) can0 123#11 R\n"
+            "  (2.000001)   vcan0   123#1122   T  \n"   # extra blanks
+            "(3) 7 12345678#R\n"                       # integer time, numeric channel, remote, no direction
+            "(4.25) c 10#0102\r\n"                      # CRLF, 2-digit ID
+            "\n"
+            "(5.0) can1 1AB##3A1B2\n"                  # FD, BRS+ESI, odd digit count
+            "(1e2) can1 001#00\n"                      # exponent
+            "(6.0) can1 20000080#\n"                   # error frame
+            "(7.0) can1 001#r3 R\n"                    # remote, lowercase, DLC
+            "(8.000000) can0 7FF#0011223344556677 R\n")
+    path = tmp_path / "odd.log"
+    path.write_text(text, newline="")
+    reader = CandumpBlocks(path)
+    assert_same(_read(reader), FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    assert reader.damaged == []
+
+
+def _blf_file(objects: list[bytes], start=(2026, 12, 2, 15, 9, 0, 0, 0)) -> bytes:
+    """A BLF file of one zlib container holding ``objects`` (python-can's own structs)."""
+    from can.io.blf import FILE_HEADER_STRUCT
+
+    header = FILE_HEADER_STRUCT.pack(b"LOGG", FILE_HEADER_SIZE, 5, 0, 0, 0, 2, 6, 8, 1, 0, 0, len(objects), 0,
+                                     *start, *start)
+    header += b"\0" * (FILE_HEADER_SIZE - len(header))
+    raw = b"".join(objects)
+    packed = zlib.compress(raw)
+    size = OBJ_HEADER_BASE_STRUCT.size + LOG_CONTAINER_STRUCT.size + len(packed)
+    container = (OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", 16, 1, size, 10) + LOG_CONTAINER_STRUCT.pack(2, len(raw))
+                 + packed + b"\0" * (size % 4))
+    return header + container
+
+
+def _object(obj_type, record, timestamp, version=1, ten_us=False):
+    head = (OBJ_HEADER_V1_STRUCT.pack(1 if ten_us else 2, 0, 0, timestamp) if version == 1
+            else OBJ_HEADER_V2_STRUCT.pack(1 if ten_us else 2, 0, 0, timestamp))
+    size = 16 + len(head) + len(record)
+    return OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", 16 + len(head), version, size, obj_type) + head + record + \
+        b"\0" * (size % 4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([1, 86, 101, 96]), st.integers(1, 2), st.booleans(),
+                          st.integers(0, 2**62), st.integers(0, 2**32 - 1), st.integers(0, 15),
+                          st.integers(0, 64), st.integers(0, 0xFFFF), st.binary(min_size=64, max_size=64)),
+                min_size=1, max_size=30))
+def test_records_python_can_does_not_write_read_as_python_can_reads_them(tmp_path_factory, specs):
+    """CAN_MESSAGE2, CAN_FD_MESSAGE_64 (valid bytes beyond the data too), version-2 headers,
+    10-us timestamps, timestamps beyond 2**53 ns, and an object type python-can skips."""
+    objects = []
+    for obj_type, version, ten_us, ts, can_id, dlc, valid, fd_flags, data in specs:
+        if obj_type in (1, 86):
+            record = CAN_MSG_STRUCT.pack(1, fd_flags & 0x81, dlc, can_id, data[:8])
+        elif obj_type == 101:
+            record = CAN_FD_MSG_64_STRUCT.pack(1, dlc, valid, 0, can_id, 0, fd_flags << 4 & 0x7010 | 0x1000, 0, 0,
+                                               0, 0, 0, fd_flags & 1, 0, 0) + data[: max(valid - 8, 0)]
+        else:
+            record = b"\0" * 40   # GLOBAL_MARKER-like: python-can yields nothing for it
+        objects.append(_object(obj_type, record, ts, version, ten_us))
+    path = tmp_path_factory.mktemp("rec") / "x.blf"
+    path.write_bytes(_blf_file(objects))
+    assert_same(_read(BlfBlocks(path)), FrameBlock.from_messages(can.BLFReader(path)))
+
+
+def test_a_damaged_blf_container_is_skipped_and_the_others_read(tmp_path):
+    messages = [can.Message(timestamp=100 + i * 0.01, arbitration_id=0x10 + i % 5, data=bytes([i % 256]) * 8,
+                            is_extended_id=False) for i in range(600)]
+    path = tmp_path / "x.blf"
+    _write_blf(path, messages, flush_every=100)   # six self-contained containers, as the recorder writes
+    whole = FrameBlock.from_messages(can.BLFReader(path))
+    data = bytearray(path.read_bytes())
+    starts, pos = [], FILE_HEADER_SIZE
+    while pos < len(data):
+        starts.append(pos)
+        size = struct.unpack_from("<L", data, pos + 8)[0]
+        pos += size + size % 4
+    assert len(starts) == 6
+    data[starts[2] + 60] ^= 0x5A                  # a byte inside the third container's deflate stream
+    path.write_bytes(bytes(data))
+    reader = BlfBlocks(path)
+    got = _read(reader)
+    assert [d.what for d in reader.damaged] == ["container"]
+    assert_same(got, whole.take(np.r_[0:200, 300:600]))
+    # a broken object header between containers: skipped to the next container
+    data = bytearray(path.read_bytes())
+    data[starts[4]: starts[4] + 4] = b"XXXX"
+    path.write_bytes(bytes(data))
+    reader = BlfBlocks(path)
+    got = _read(reader)
+    assert [d.what for d in reader.damaged] == ["container", "bytes"]
+    assert_same(got, whole.take(np.r_[0:200, 300:400, 500:600]))
+
+
+def test_open_log_picks_the_reader_and_python_can_on_request(tmp_path):
+    messages = [can.Message(timestamp=i, arbitration_id=i, data=b"\x01", is_extended_id=False) for i in range(5)]
+    for suffix in (".blf", ".log", ".asc", ".csv"):
+        path = tmp_path / f"x{suffix}"
+        with can.Logger(path) as writer:
+            for msg in messages:
+                writer.on_message_received(msg)
+        ref = _read(open_log(path, python_can=True))
+        assert_same(_read(open_log(path)), ref)
+        assert len(ref) == 5
+    with pytest.raises(Exception, match="no such log file"):
+        open_log(tmp_path / "missing.blf")

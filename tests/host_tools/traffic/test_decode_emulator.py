@@ -13,6 +13,8 @@ from firmware_sim.config import FirmwareConfig, GimbalConfig, ImuConfig, Watchdo
 from firmware_sim.node import FirmwareNode
 from host_tools.canbus.logs import LogRecorder
 from host_tools.cli import main
+from host_tools.contract.dbc import load_database
+from host_tools.traffic.decode.decoder import decode_log
 from tests.helpers.synth_frames import encoded_frame
 
 RATE_HZ = 100
@@ -89,3 +91,9 @@ def test_emulator_recording_decodes_without_gaps_and_with_gravity(recorded_run, 
     # OPT8 turned both gimbals by whole half turns; the unwrapped angles are continuous
     assert np.ptp(d["gimbal_outer_deg"]) >= 179.9 and np.ptp(d["gimbal_inner_deg"]) >= 179.9
     assert np.max(np.abs(np.diff(d["gimbal_outer_deg"]))) < 90.0 / RATE_HZ + 1e-3  # + encoder LSBs
+    # the vectorised BLF reader and python-can's give the same decode of the recording
+    decode_log(log, tmp_path / "python-can.npz", load_database(), python_can=True)
+    ref = np.load(tmp_path / "python-can.npz")
+    assert set(ref.files) == set(d.files)
+    for key in ref.files:
+        np.testing.assert_array_equal(d[key], ref[key], err_msg=key)

@@ -1,0 +1,152 @@
+"""`rins-host decode` through the vectorised readers gives exactly what it gives through
+python-can's readers: on synthetic logs with faults, cut logs, logs converted by
+`python -m can.logconvert`, emulator recordings; and `decode --follow` on a log still
+being written gives what a decode of the finished log gives."""
+
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from host_tools.canbus.logs import LogRecorder
+from host_tools.cli import main
+from host_tools.contract.dbc import load_database
+from host_tools.traffic.decode.decoder import decode_log
+from tests.helpers.synth_frames import encoded_frame, imu_stream
+
+DB = load_database()
+
+
+def _write(path, frames):
+    with LogRecorder(path) as rec:
+        for msg in frames:
+            rec.on_message_received(msg)
+    return path
+
+
+def _decoded(log, out, **kwargs):
+    summary = decode_log(log, out, DB, **kwargs)
+    with np.load(out, allow_pickle=False) as npz:
+        return summary, {k: npz[k] for k in npz.files}
+
+
+def assert_same_decode(log, tmp_path):
+    """The decode of ``log`` by both paths: every array equal; where reading stopped, the
+    same frame and time (the reason's wording is each reader's own)."""
+    ref_summary, ref = _decoded(log, tmp_path / "ref.npz", python_can=True)
+    summary, got = _decoded(log, tmp_path / "got.npz")
+    assert set(got) == set(ref)
+    for key in ref:
+        if key == "decode_stopped_at":
+            assert str(got[key]).split(":")[0] == str(ref[key]).split(":")[0]
+        else:
+            np.testing.assert_array_equal(got[key], ref[key], err_msg=key)
+    assert summary.frames_read == ref_summary.frames_read
+    return summary
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(fmt=st.sampled_from(["classic", "fd"]), suffix=st.sampled_from([".blf", ".log"]),
+       n=st.integers(20, 400), faults=st.lists(st.tuples(st.integers(0, 5000), st.sampled_from(
+           ["drop", "corrupt", "repeat", "remote", "error", "unknown", "short"])), max_size=30),
+       cut=st.one_of(st.none(), st.floats(0.05, 1.0)))
+def test_decode_is_the_same_through_either_reader(tmp_path_factory, fmt, suffix, n, faults, cut):
+    frames = list(imu_stream(n, fmt, first=4000))
+    fault_at = {i % len(frames): kind for i, kind in faults}
+    out = []
+    for i, msg in enumerate(frames):
+        kind = fault_at.get(i)
+        if kind == "drop":
+            continue
+        if kind == "corrupt":
+            data = bytearray(msg.data)
+            data[2] ^= 0x10
+            msg.data = data
+        out.append(msg)
+        if kind == "repeat":
+            out.append(msg)
+        elif kind == "remote":
+            out.append(can.Message(timestamp=msg.timestamp, arbitration_id=0x14, is_remote_frame=True, dlc=8,
+                                   is_extended_id=False))
+        elif kind == "error":
+            out.append(can.Message(timestamp=msg.timestamp, is_error_frame=True))
+        elif kind == "unknown":
+            out.append(can.Message(timestamp=msg.timestamp, arbitration_id=0x1ABCDEF, data=b"\1\2",
+                                   is_extended_id=True))
+        elif kind == "short":
+            out.append(can.Message(timestamp=msg.timestamp, arbitration_id=0x100, data=b"\0" * 3,
+                                   is_extended_id=False))
+    tmp = tmp_path_factory.mktemp("same")
+    log = _write(tmp / f"run{suffix}", out)
+    if cut is not None:
+        data = log.read_bytes()
+        log.write_bytes(data[: int(len(data) * cut)])
+    assert_same_decode(log, tmp)
+
+
+@pytest.mark.parametrize("via", [".blf", ".log"])
+def test_logs_converted_by_logconvert_decode_the_same(tmp_path, via):
+    frames = list(imu_stream(600, "classic")) + list(imu_stream(200, "fd", first=900, t0=5.0))
+    frames += [encoded_frame("DeviceStatus", {"State": 2}, i % 16, 10.0 + i) for i in range(10)]
+    source = _write(tmp_path / ("run.asc" if via == ".blf" else "run.blf"), frames)
+    converted = tmp_path / f"converted{via}"
+    subprocess.run([sys.executable, "-m", "can.logconvert", str(source), str(converted)],
+                   capture_output=True, text=True, timeout=120, check=True)
+    summary = assert_same_decode(converted, tmp_path)
+    assert summary.samples == 600
+
+
+def test_a_damaged_line_is_skipped_counted_and_exits_1(tmp_path, capsys):
+    frames = list(imu_stream(2000, "classic"))
+    log = _write(tmp_path / "run.log", frames)
+    lines = log.read_bytes().split(b"\n")
+    lines[1000] = b"(1.0) vcan0 not a frame"
+    log.write_bytes(b"\n".join(lines))
+    status = main(["decode", str(log), "-o", str(tmp_path / "run.npz")])
+    err = capsys.readouterr().err
+    assert status == 1 and "skipped 1 damaged line" in err and "Traceback" not in err
+    d = np.load(tmp_path / "run.npz")
+    assert d["decode_damaged"] == 1 and str(d["decode_stopped_at"]) == ""
+    assert d["imu_sample_counter"].size == 1999          # the one sample whose frame was on that line
+    assert d["gap_reason"].tolist() == ["counter"]
+
+
+def _append_slowly(path, frames, fmt_suffix, done: threading.Event):
+    """A recorder writing ``frames`` over about a second, flushing as it goes."""
+    rec = LogRecorder(path, flush_interval_s=0.1)
+    try:
+        for i in range(0, len(frames), 500):
+            for msg in frames[i: i + 500]:
+                rec.on_message_received(msg)
+            time.sleep(0.05)
+    finally:
+        rec.stop()
+        done.set()
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
+    frames = list(imu_stream(4000, "classic"))
+    log = tmp_path / f"live{suffix}"
+    done = threading.Event()
+    writer = threading.Thread(target=_append_slowly, args=(log, frames, suffix, done))
+    writer.start()
+    try:
+        while not log.exists():
+            time.sleep(0.01)
+        status = main(["decode", str(log), "-o", str(tmp_path / "live.npz"), "--follow", "--idle", "1.5"])
+    finally:
+        writer.join(timeout=30)
+    assert done.is_set() and status == 0, capsys.readouterr().err
+    _, final = _decoded(log, tmp_path / "final.npz")
+    live = np.load(tmp_path / "live.npz")
+    assert live["imu_sample_counter"].size == 4000
+    for key in final:
+        if key != "source_log":
+            np.testing.assert_array_equal(live[key], final[key], err_msg=key)

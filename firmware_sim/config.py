@@ -22,7 +22,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
 
-from .config_base import MAX_RATE_DPS, ConfigError
+from .config_base import MAX_RATE_DPS, MIN_RATE_DPS, ConfigError
 from .vehicle import VehicleConfig, vehicle_config_from_dict
 
 IMU_FORMATS = ("classic", "fd")
@@ -130,7 +130,7 @@ class GimbalConfig(_Table):
     """``[gimbal]``: rate (deg/s), dwell (s), acceleration (deg/s^2; 0 = instant), travel limits (deg)."""
 
     TABLE: ClassVar[str] = "gimbal"
-    rate_dps: float = _spec(10.0, "float", _range(0, MAX_RATE_DPS, lo_open=True))
+    rate_dps: float = _spec(10.0, "float", _range(MIN_RATE_DPS, MAX_RATE_DPS))
     dwell_s: float = _spec(10.0, "float", _non_negative)
     accel_dps2: float = _spec(0.0, "float", _non_negative)
     outer_travel_limit_deg: float = _spec(math.inf, "float", _positive_or_inf)
@@ -266,6 +266,8 @@ def load_config(path: str | os.PathLike | None) -> FirmwareConfig:
         raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{where}: not a UTF-8 text file (TOML is UTF-8): byte {exc.start}") from None
     try:
         return config_from_dict(data)
     except ConfigError as exc:

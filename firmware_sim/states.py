@@ -13,7 +13,10 @@ States (DBC value table State) and what moves them:
     RUNNING, STOPPING, HOMING --watchdog-->        FAULT (FaultWatchdog; a motion in
                                                    progress is finished, then HOLD)
     FAULT    --CLEAR_FAULT (holding)-->            IDLE
+    FAULT    --STOP-->                             FAULT (accepted: the motion in progress
+                                                   ends, then HOLD, as the fault does anyway)
     any      --RESET (not rotating)-->             BOOT
+    FAULT    --RESET (rotating)-->                 BOOT when the motion in progress ends
 
 A running sequence repeats until stopped: step i is motion i then a dwell of
 ``dwell_s``; CycleCount counts completed periods. Every command is answered with an
@@ -34,7 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .config import MAX_RATE_DPS, GimbalConfig, WatchdogConfig
+from .config import MAX_RATE_DPS, MIN_RATE_DPS, GimbalConfig, WatchdogConfig
 from .gimbal import Attitude, Motion, TravelLimits, Winding, first_travel_violation, homing_motions
 from .protocol import MOTION_NONE, NO_STEP, Command, Phase, RejectReason, State
 from .sequences import BUILTIN_SEQUENCES, UPLOADED_ID, Rejection, Sequence, UploadSession
@@ -72,9 +75,13 @@ class CommandRule:
         The states in which it is accepted.
     holding_only : bool
         Also rejected (WRONG_STATE) while the gimbal is rotating.
+    deferred_in : frozenset of State
+        States where, while rotating, it is accepted all the same and acts when the
+        motion ends (a motion is never cut short).
     """
     states: frozenset[State]
     holding_only: bool = False
+    deferred_in: frozenset[State] = frozenset()
 
     def reject_reason(self, state: State, phase: Phase) -> RejectReason | None:
         """Why the frame is rejected in ``state``/``phase``, or None when it is accepted there.
@@ -83,7 +90,7 @@ class CommandRule:
         """
         if state not in self.states:
             return RejectReason.FAULT_ACTIVE if state == State.FAULT else RejectReason.WRONG_STATE
-        if self.holding_only and phase == Phase.ROTATING:
+        if self.holding_only and phase == Phase.ROTATING and state not in self.deferred_in:
             return RejectReason.WRONG_STATE
         return None
 
@@ -91,13 +98,13 @@ class CommandRule:
 EVERY_STATE = frozenset(State)
 COMMAND_TABLE: dict[Command, CommandRule] = {
     Command.START_SEQUENCE: CommandRule(frozenset({State.IDLE})),
-    Command.STOP: CommandRule(frozenset({State.IDLE, State.RUNNING, State.STOPPING, State.HOMING})),
+    Command.STOP: CommandRule(frozenset({State.IDLE, State.RUNNING, State.STOPPING, State.HOMING, State.FAULT})),
     Command.HOME: CommandRule(frozenset({State.IDLE})),
     Command.CLEAR_FAULT: CommandRule(frozenset({State.FAULT}), holding_only=True),
     Command.SET_RATE: CommandRule(frozenset({State.IDLE})),
     Command.SET_DWELL: CommandRule(frozenset({State.IDLE})),
     Command.REQUEST_IDENTITY: CommandRule(EVERY_STATE),
-    Command.RESET: CommandRule(EVERY_STATE, holding_only=True),
+    Command.RESET: CommandRule(EVERY_STATE, holding_only=True, deferred_in=frozenset({State.FAULT})),
 }
 """command -> the states where it is accepted -> the reject reason elsewhere (docs/firmware.md,
 "Commands and reject reasons"). The argument checks come after (BAD_ARGUMENT, the sequence's)."""
@@ -163,6 +170,7 @@ class GimbalController:
         self.upload: UploadSession | None = None
         self.fault_watchdog = False
         self._homing_plan: list[Motion] = []
+        self._reset_at_motion_end = False   # RESET accepted in FAULT while rotating
         self._last_alive_s = self.now_s
         self._timer_s: float | None = self.now_s + self.boot_time_s
 
@@ -219,7 +227,9 @@ class GimbalController:
         self.winding = self.winding.after(self.motion)
         self.motion = None
         self.phase = Phase.HOLD
-        if self.state == State.RUNNING:
+        if self._reset_at_motion_end:
+            self._boot()
+        elif self.state == State.RUNNING:
             if self.dwell_s > 0:
                 self.phase = Phase.DWELL
                 self._timer_s = self.now_s + self.dwell_s
@@ -299,7 +309,10 @@ class GimbalController:
         return ACCEPTED                           # the node sends the Identity frame
 
     def _reset(self, sequence_id: int, argument: int) -> Ack:
-        self._boot()
+        if self.phase == Phase.ROTATING:            # in FAULT (COMMAND_TABLE): at the motion's end
+            self._reset_at_motion_end = True
+        else:
+            self._boot()
         return ACCEPTED
 
     def _clear_fault(self, sequence_id: int, argument: int) -> Ack:
@@ -309,7 +322,7 @@ class GimbalController:
 
     def _set_rate(self, sequence_id: int, argument: int) -> Ack:
         rate_dps = argument * SET_RATE_LSB_DPS
-        if not 0 < rate_dps <= MAX_RATE_DPS:
+        if not MIN_RATE_DPS <= rate_dps <= MAX_RATE_DPS:
             return Ack.reject(RejectReason.BAD_ARGUMENT)
         self.rate_dps = rate_dps
         return ACCEPTED
@@ -322,8 +335,8 @@ class GimbalController:
         return ACCEPTED
 
     def _stop(self, sequence_id: int, argument: int) -> Ack:
-        if self.state in (State.IDLE, State.STOPPING):
-            return ACCEPTED                       # already stopped or stopping: idempotent
+        if self.state in (State.IDLE, State.STOPPING, State.FAULT):
+            return ACCEPTED                       # stopped, stopping, or holding after the motion: idempotent
         if self.phase == Phase.ROTATING:
             self.state = State.STOPPING
             self._homing_plan = []

@@ -1,35 +1,60 @@
-"""Benchmark: the batch decoder against cantools on the same frames, end-to-end decode
-throughput from real log files, and peak memory of decode on a short and a long log.
+"""Benchmark of decoding logs: the batch decoder against cantools; python-can's readers
+against the vectorised ones on the same logs; `rins-host decode` end to end, as a
+process, against a hand-written loop of python-can's LogReader and cantools'
+Message.decode; start-up and import time; peak memory and speed on a 24-hour log.
 
-    .venv/bin/python bench/bench_decode.py            # 1M frames, 10 min and 60 min logs
-    .venv/bin/python bench/bench_decode.py --quick    # 200k frames, 2 and 10 min logs
-    .venv/bin/python bench/bench_decode.py --memory-only --minutes 240   # a 4-hour log
+    .venv/bin/python bench/bench_decode.py                 # everything: 10-min logs, a 24-h log
+    .venv/bin/python bench/bench_decode.py --quick         # 2-min logs, a 1-h log, for iterating
+    .venv/bin/python bench/bench_decode.py --memory-only --hours 24
 
-Prints figures only; nothing here asserts a speed.
+Logs are synthetic classic IMU streams at 200 Hz (4 frames a sample, ImuSync every 20
+samples), written by python-can's own writers (the 10-minute ones through the host's
+LogRecorder). The 24-hour BLF (70 million frames) is written by ``write_blf_fast``,
+numpy building the very bytes python-can's BLFWriter writes (checked byte for byte on a
+short log below), because python-can's writer would take most of an hour for it.
+Prints figures only; nothing here asserts a speed. The machine is shared: the load
+average is printed beside the figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
+import can
 import numpy as np
+from can.io.blf import (
+    FILE_HEADER_SIZE,
+    FILE_HEADER_STRUCT,
+    LOG_CONTAINER_STRUCT,
+    OBJ_HEADER_BASE_STRUCT,
+    BLFWriter,
+    timestamp_to_systemtime,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from host_tools.canbus.logs import LogRecorder, read_log  # noqa: E402
-from host_tools.contract.dbc import load_database  # noqa: E402
+from host_tools.canbus.blocks import open_log  # noqa: E402
+from host_tools.canbus.logs import LogRecorder  # noqa: E402
+from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database  # noqa: E402
 from host_tools.contract.layouts import MessageLayout  # noqa: E402
 from host_tools.traffic.decode.decoder import decode_log  # noqa: E402
-from tests.helpers.synth_frames import imu_payloads, imu_stream  # noqa: E402
+from tests.helpers.synth_frames import encoded_frame, imu_payloads, imu_stream  # noqa: E402
 
 RATE_HZ = 200
 SAMPLES_PER_BLOCK = 96_000  # a multiple of 16 ImuSync periods (20 samples): its 4-bit Counter restarts at 0
+SYNC_EVERY = 20
+
+
+def load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def batch_vs_cantools(n_frames: int) -> None:
@@ -69,22 +94,172 @@ def write_log(path: Path, minutes: float, fmt: str = "classic") -> int:
     return written
 
 
-def end_to_end(minutes: float, directory: Path) -> None:
+def write_blf_fast(path: Path, minutes: float) -> int:
+    """The log ``write_log`` writes, as plain python-can ``BLFWriter`` would write it
+    (128 KiB containers, zlib level 6), built with numpy; returns the frames written."""
     db = load_database()
-    print(f"== end-to-end decode of a {minutes:g}-minute classic IMU log (python-can reader included)")
-    print(f"{'log':<6}{'frames':>10}{'read only frames/s':>20}{'decode frames/s':>18}{'decode s':>10}")
-    for suffix in (".log", ".blf"):
+    ids = [db.get_message_by_name(n).frame_id for n in ("ImuClassicX", "ImuClassicY", "ImuClassicZ",
+                                                          "ImuClassicGimbal")]
+    total = int(minutes * 60 * RATE_HZ)
+    start_s = int((1 / RATE_HZ) * 1000) / 1000      # python-can: the first timestamp to the millisecond
+    buffer, count, uncompressed = b"", 0, FILE_HEADER_SIZE
+    last_t = 0.0
+    with open(path, "wb") as f:
+        f.write(b"\0" * FILE_HEADER_SIZE)
+        for first in range(0, total, SAMPLES_PER_BLOCK):
+            n = min(SAMPLES_PER_BLOCK, total - first)
+            k = np.arange(first, first + n)
+            payloads = imu_payloads(k, "classic", seed=first)
+            syncs = np.flatnonzero((np.arange(n) + 1) % SYNC_EVERY == 0)
+            per_sample = np.full(n, 4) + ((np.arange(n) + 1) % SYNC_EVERY == 0)
+            rows = int(per_sample.sum())
+            obj = np.zeros((rows, 48), np.uint8)
+            obj[:, :16] = np.frombuffer(OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", 32, 1, 48, 1), np.uint8)
+            obj[:, 16] = 2                                   # TIME_ONE_NANS
+            sample_first_row = np.concatenate([[0], np.cumsum(per_sample)[:-1]])
+            t = (k + 1) / RATE_HZ
+            ts = np.repeat(((t - start_s) * 1e9).astype(np.int64), per_sample)
+            obj[:, 24:32] = np.maximum(ts, 0).astype("<u8").view(np.uint8).reshape(-1, 8)
+            obj[:, 32] = 1                                   # channel 1, received
+            obj[:, 35] = 8
+            for j, (frame_id, name) in enumerate(zip(ids, payloads)):
+                r = sample_first_row + j
+                obj[r, 36:40] = np.frombuffer(np.uint32(frame_id).tobytes(), np.uint8)
+                obj[r, 40:48] = payloads[name]
+            for i, slot in enumerate(syncs.tolist()):
+                sync = encoded_frame("ImuSync", {"SampleCounter": int(k[slot]), "ImuRate": RATE_HZ,
+                                                 "ImuFormat": 0}, (first // SYNC_EVERY + i) % 16)
+                r = sample_first_row[slot] + 4
+                obj[r, 36:40] = np.frombuffer(np.uint32(sync.arbitration_id).tobytes(), np.uint8)
+                obj[r, 40:48] = np.frombuffer(bytes(sync.data), np.uint8)
+            buffer += obj.tobytes()
+            count += rows
+            last_t = float(t[-1])
+            while len(buffer) >= BLFWriter.max_container_size:
+                uncompressed += _write_container(f, buffer[: BLFWriter.max_container_size])
+                buffer = buffer[BLFWriter.max_container_size:]
+        if buffer:
+            uncompressed += _write_container(f, buffer)
+        size = f.tell()
+        f.seek(0)
+        header = [b"LOGG", FILE_HEADER_SIZE, BLFWriter.application_id, 0, 0, 0, 2, 6, 8, 1, size, uncompressed,
+                  count, 0, *timestamp_to_systemtime(start_s), *timestamp_to_systemtime(last_t)]
+        f.write(FILE_HEADER_STRUCT.pack(*header))
+    return count
+
+
+def _write_container(f, data: bytes) -> int:
+    packed = zlib.compress(data, -1)
+    size = OBJ_HEADER_BASE_STRUCT.size + LOG_CONTAINER_STRUCT.size + len(packed)
+    f.write(OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", OBJ_HEADER_BASE_STRUCT.size, 1, size, 10))
+    f.write(LOG_CONTAINER_STRUCT.pack(2, len(data)))
+    f.write(packed)
+    f.write(b"\0" * (size % 4))
+    return OBJ_HEADER_BASE_STRUCT.size + LOG_CONTAINER_STRUCT.size + len(data)
+
+
+def check_fast_writer(directory: Path, minutes: float) -> None:
+    """write_blf_fast against python-can's BLFWriter, byte for byte, on a short log."""
+    ref, fast = directory / "ref.blf", directory / "fast.blf"
+    total = int(minutes * 60 * RATE_HZ)
+    with BLFWriter(ref) as writer:
+        for first in range(0, total, SAMPLES_PER_BLOCK):
+            for msg in imu_stream(min(SAMPLES_PER_BLOCK, total - first), "classic", first=first, seed=first):
+                writer.on_message_received(msg)
+    write_blf_fast(fast, minutes)
+    same = ref.read_bytes() == fast.read_bytes()
+    print(f"== write_blf_fast vs python-can BLFWriter on a {minutes:g}-minute log: byte for byte identical: {same}")
+    ref.unlink()
+    fast.unlink()
+
+
+def readers(minutes: float, directory: Path) -> dict[str, Path]:
+    """python-can's reader alone, the vectorised reader alone, today's path and the vectorised
+    path end to end (file -> .npz), in one run on the same logs."""
+    db = load_database()
+    print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process ({load()})")
+    print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
+          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}")
+    logs = {}
+    for suffix in (".blf", ".log"):
         log = directory / f"e2e{suffix}"
         frames = write_log(log, minutes)
+        logs[suffix] = log
         start = time.perf_counter()
-        for _ in read_log(log):
-            pass
-        read_s = time.perf_counter() - start
+        n = sum(1 for _ in can.LogReader(log))
+        python_can_s = time.perf_counter() - start
         start = time.perf_counter()
-        summary = decode_log(log, directory / "e2e.npz", db)
+        m = sum(len(b) for b in open_log(log))
+        vector_s = time.perf_counter() - start
+        assert n == m == frames
+        start = time.perf_counter()
+        today = decode_log(log, directory / "today.npz", db, python_can=True)
+        today_s = time.perf_counter() - start
+        start = time.perf_counter()
+        vector = decode_log(log, directory / "vector.npz", db)
         decode_s = time.perf_counter() - start
-        assert summary.samples == int(minutes * 60 * RATE_HZ) and not summary.gaps
-        print(f"{suffix:<6}{frames:>10}{frames / read_s:>20,.0f}{frames / decode_s:>18,.0f}{decode_s:>10.1f}")
+        assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
+        print(f"{suffix:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
+              f"{python_can_s / vector_s:>6.1f}x{frames / today_s:>16,.0f}{frames / decode_s:>17,.0f}"
+              f"{today_s / decode_s:>6.1f}x")
+    return logs
+
+
+_PEER = """
+import sys
+import can
+import cantools
+db = cantools.database.load_file(sys.argv[2])
+decode = {m.frame_id: m.decode for m in db.messages}
+decoded = 0
+for msg in can.LogReader(sys.argv[1]):
+    message = decode.get(msg.arbitration_id)
+    if message is not None:
+        message(msg.data)
+        decoded += 1
+print(decoded)
+"""
+
+
+def _process_s(argv: list[str], repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        subprocess.run(argv, cwd=REPO, check=True, capture_output=True, timeout=3600)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def processes(logs: dict[str, Path], directory: Path, repeats: int) -> None:
+    """Whole processes, start-up included: `rins-host decode` against the hand-written peer."""
+    host = [sys.executable, "-m", "host_tools.cli"]
+    print(f"== whole processes (best of {repeats}; start-up included), {load()}")
+    print(f"{'log':<6}{'LogReader + Message.decode s':>30}{'rins-host decode s':>20}{'ratio':>8}")
+    for suffix, log in logs.items():
+        peer = _process_s([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)
+        ours = _process_s([*host, "decode", str(log), "-o", str(directory / "p.npz")], repeats)
+        print(f"{suffix:<6}{peer:>30.2f}{ours:>20.2f}{peer / ours:>7.1f}x")
+    small = directory / "small.blf"
+    write_log(small, 0.5)
+    print(f"== start-up and import (best of {repeats})")
+    rows = [("python -c pass", [sys.executable, "-c", "pass"]),
+            ("python -c 'import can' (mf4 extra installed)", [sys.executable, "-c", "import can"]),
+            ("rins-host decode --help", [*host, "decode", "--help"]),
+            ("rins-host decode (30-s .blf, 24k frames)", [*host, "decode", str(small), "-o",
+                                                          str(directory / "s.npz")])]
+    for label, argv in rows:
+        print(f"  {label:<48}{_process_s(argv, repeats):>7.2f} s")
+    probe = ("import sys, runpy; sys.argv = ['rins-host', 'decode', sys.argv[1], '-o', sys.argv[2]]\n"
+             "from host_tools.cli import main\nmain(sys.argv[1:])\n"
+             "print(' '.join(m for m in ('can', 'cantools', 'numpy', 'numba', 'asammdf', 'pandas') if m in sys.modules))")
+    loaded = subprocess.run([sys.executable, "-c", probe, str(small), str(directory / "s.npz")], cwd=REPO,
+                            capture_output=True, text=True, check=True).stdout.splitlines()[-1]
+    print(f"  modules a small decode imports (of can, cantools, numpy, numba, asammdf, pandas): {loaded}")
+    helped = subprocess.run([sys.executable, "-c", probe.replace("'decode', sys.argv[1], '-o', sys.argv[2]",
+                                                                  "'decode', '--help'").replace(
+        "main(sys.argv[1:])", "try:\n    main(['decode', '--help'])\nexcept SystemExit:\n    pass"), "x", "y"],
+        cwd=REPO, capture_output=True, text=True, check=True).stdout.splitlines()[-1]
+    print(f"  modules decode --help imports: {helped or '(none of them)'}")
 
 
 # VmHWM (this process's own peak RSS): ru_maxrss would include the parent's RSS at fork,
@@ -102,18 +277,19 @@ print(summary.frames_read, summary.samples, seconds, peak_kib)
 """
 
 
-def peak_memory(minutes_list: list[float], directory: Path) -> None:
-    print("== peak RSS of decode (own process), classic IMU logs (.blf), output .npz")
-    print(f"{'log minutes':>12}{'frames':>11}{'samples':>10}{'decode s':>10}{'peak RSS MiB':>14}{'npz MiB':>10}")
-    for minutes in minutes_list:
-        log = directory / f"mem{minutes:g}.blf"
-        out = directory / f"mem{minutes:g}.npz"
-        write_log(log, minutes)
+def peak_memory(hours_list: list[float], directory: Path) -> None:
+    print(f"== rins-host decode's own process on long classic IMU logs (.blf, 200 Hz), output .npz ({load()})")
+    print(f"{'log hours':>10}{'frames':>12}{'samples':>11}{'decode s':>10}{'frames/s':>12}{'peak RSS MiB':>14}"
+          f"{'npz MiB':>10}")
+    for hours in hours_list:
+        log = directory / f"mem{hours:g}.blf"
+        out = directory / f"mem{hours:g}.npz"
+        write_blf_fast(log, hours * 60)
         result = subprocess.run([sys.executable, "-c", _MEASURE, str(log), str(out)], cwd=REPO,
-                                capture_output=True, text=True, timeout=3600, check=True)
+                                capture_output=True, text=True, timeout=4 * 3600, check=True)
         frames, samples, seconds, rss_kib = result.stdout.split()
-        print(f"{minutes:>12g}{int(frames):>11}{int(samples):>10}{float(seconds):>10.1f}"
-              f"{int(rss_kib) / 1024:>14.0f}{out.stat().st_size / 2**20:>10.0f}")
+        print(f"{hours:>10g}{int(frames):>12}{int(samples):>11}{float(seconds):>10.1f}"
+              f"{int(frames) / float(seconds):>12,.0f}{int(rss_kib) / 1024:>14.0f}{out.stat().st_size / 2**20:>10.0f}")
         log.unlink()
         out.unlink()
 
@@ -121,17 +297,19 @@ def peak_memory(minutes_list: list[float], directory: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="smaller sizes, for iterating")
-    parser.add_argument("--memory-only", action="store_true", help="only the peak-memory table")
-    parser.add_argument("--minutes", type=float, nargs="+", metavar="M",
-                        help="log lengths of the peak-memory table (default 10 60; --quick 2 10)")
+    parser.add_argument("--memory-only", action="store_true", help="only the long-log table")
+    parser.add_argument("--hours", type=float, nargs="+", metavar="H",
+                        help="log lengths of the long-log table (default 0.1667 24; --quick 1)")
     args = parser.parse_args()
-    n_frames, e2e_minutes, memory_minutes = (200_000, 2, [2, 10]) if args.quick else (1_000_000, 10, [10, 60])
-    memory_minutes = args.minutes or memory_minutes
+    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 24], 3)
+    hours = args.hours or hours
     with tempfile.TemporaryDirectory(prefix="bench_decode.") as tmp:
         if not args.memory_only:
             batch_vs_cantools(n_frames)
-            end_to_end(e2e_minutes, Path(tmp))
-        peak_memory(memory_minutes, Path(tmp))
+            logs = readers(minutes, Path(tmp))
+            processes(logs, Path(tmp), repeats)
+            check_fast_writer(Path(tmp), 1)
+        peak_memory(hours, Path(tmp))
 
 
 if __name__ == "__main__":

@@ -27,19 +27,23 @@ from host_tools.arguments import OneLineParser
 from host_tools.exceptions import CommandError, UsageError
 
 
-def _command_modules():
-    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda i: i.name):
-        if not info.name.startswith("_"):
-            yield importlib.import_module(f"{commands.__name__}.{info.name}")
+def _command_modules(only: str | None = None):
+    """The subcommand modules; only the one named ``only`` when there is such a module (so
+    ``rins-host decode ...`` does not import what ``run`` or ``demo`` need)."""
+    names = [info.name for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda i: i.name)
+             if not info.name.startswith("_")]
+    for name in ([only] if only in names else names):
+        yield importlib.import_module(f"{commands.__name__}.{name}")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of ``command`` alone when it names one."""
     parser = OneLineParser(
         prog="rins-host",
         description="Bench host tools for a dual-axis RINS gimbal controller on CAN.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in _command_modules():
+    for module in _command_modules(command):
         p = sub.add_parser(
             module.NAME,
             help=module.HELP,
@@ -52,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:       # --help, --version, or argparse's one-line error

@@ -62,6 +62,12 @@ def _stop_following(event: threading.Event):
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from host_tools.canbus.imports import import_can_without_mf4
+
+    if Path(args.log).suffix.lower() != ".mf4":
+        import_can_without_mf4()   # cantools imports python-can; this log needs no asammdf or pandas
     from host_tools.canbus.follow import Follow
     from host_tools.contract.dbc import load_user_database
     from host_tools.exceptions import UsageError

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import can
 
+from host_tools.canbus.blocks import open_log
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, bus_requested, close_bus, open_bus, stop_on_signals
-from host_tools.canbus.logs import LogReadError, read_log
+from host_tools.canbus.frames import LogReadError
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.traffic.inspect import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, InspectReport, TrafficStats
@@ -64,13 +65,22 @@ def print_report(report: InspectReport, source: str) -> None:
 
 
 def _inspect_log(path: Path, stats: TrafficStats) -> str | None:
-    """Feed the log to ``stats``; return where reading stopped, None when it was read to its end."""
+    """Feed the log to ``stats`` (read by ``canbus.blocks.open_log``, the readers decode uses);
+    return what went wrong (where reading stopped, damaged stretches skipped), None if nothing."""
+    reader = open_log(path)
+    stopped = None
     try:
-        for msg in read_log(path):
-            stats(msg)
+        for block in reader:
+            for msg in block.messages():
+                stats(msg)
     except LogReadError as exc:
-        return str(exc)
-    return None
+        stopped = str(exc)
+    if reader.damaged:
+        first = reader.damaged[0]
+        skipped = f"skipped {len(reader.damaged)} damaged stretch(es), first at frame {first.frame_index}: " \
+                  f"{first.reason}"
+        stopped = skipped if stopped is None else f"{skipped}; {stopped}"
+    return stopped
 
 
 def _inspect_live(args, stats: TrafficStats) -> None:
@@ -106,5 +116,5 @@ def run(args) -> int:
     stopped = _inspect_log(args.log, stats)
     print_report(stats.report(), str(args.log))
     if stopped:
-        raise CommandError(f"{args.log}: the log is damaged, figures above cover the frames before it: {stopped}")
+        raise CommandError(f"{args.log}: the log is damaged, figures above cover the frames read: {stopped}")
     return 0

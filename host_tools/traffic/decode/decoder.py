@@ -182,7 +182,9 @@ class LogDecoder:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
         keys = block.arbitration_id.astype(np.int64) | np.where(block.has(EXTENDED), EXTENDED_KEY, 0)
         order = np.argsort(keys, kind="stable")
-        unique, first, counts = np.unique(keys[order], return_index=True, return_counts=True)
+        ordered = keys[order]
+        first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+        unique, counts = ordered[first], np.diff(np.append(first, len(keys)))
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
         for k in np.argsort(order[first], kind="stable").tolist():   # IDs in order of first appearance

@@ -17,8 +17,8 @@ integer matrices (rins-model.md section 6): a perpendicular bias gives +-2 b/W, 
 one +-pi b/W, a scale factor +-pi s, a misalignment +-2 m. Those integer pairs are the
 exact keys the designer matches on.
 
-Higher moments ``integral (pi - u)^k / k! C_p^b(u) du`` (k = 1, 2) give the integral
-and the double integral of phi over a motion (validate.py, conditions 7.3 and 7.4).
+Higher moments ``integral (pi - u)^k / k! C_p^b(u) du`` (k = 1, 2; rotation_moments)
+give the integral and the double integral of phi over a motion (conditions.py, 7.3, 7.4).
 Everything is first computed in the body frame (C_p^b); ``C_b^n`` is constant (the
 vehicle at rest), applied last.
 """
@@ -34,6 +34,7 @@ from scipy.integrate import quad_vec
 
 from host_tools.earth import dcm_platform_to_body, rotation_x
 from host_tools.sequences.motions import ATTITUDE_ANGLES_DEG, MOTIONS, Motion
+from host_tools.sequences.rotation_moments import rotation_terms
 
 #: The 12 gyro error terms, in this order everywhere (arrays of shape (12, ...)).
 TERMS = ("b_x", "b_y", "b_z", "s_x", "s_y", "s_z",
@@ -105,66 +106,14 @@ def rate_direction_p(motion: Motion) -> np.ndarray:
     return np.array([float(motion.sign), 0.0, 0.0])
 
 
-def _weighted_rotation_integral(motion: Motion, m_cos: float, m_sin: float, m_one: float) -> np.ndarray:
-    """integral w(u) C_p^b(u) du over u in [0, pi], given the weight's moments.
-
-    m_cos, m_sin, m_one = integrals of w(u) cos u, w(u) sin u, w(u). With the moved
-    angle theta0 + sign*u and theta0 in {0, pi}: cos(theta0 + s u) = c0 cos u,
-    sin(theta0 + s u) = s c0 sin u (c0 = cos theta0), so the rotating 2x2 block
-    integrates to c0 [[m_cos, -s m_sin], [s m_sin, m_cos]].
-    """
-    alpha0, beta0 = attitude_angles_rad(motion.start)
-    s = motion.sign
-    if motion.axis == "z":
-        c0 = round(math.cos(alpha0))
-        rotating = np.array([[c0 * m_cos, -s * c0 * m_sin, 0.0],
-                             [s * c0 * m_sin, c0 * m_cos, 0.0],
-                             [0.0, 0.0, m_one]])
-        return rotating @ np.rint(rotation_x(beta0))
-    c0 = round(math.cos(beta0))
-    rotating = np.array([[m_one, 0.0, 0.0],
-                         [0.0, c0 * m_cos, -s * c0 * m_sin],
-                         [0.0, s * c0 * m_sin, c0 * m_cos]])
-    return np.diag([round(math.cos(alpha0)), round(math.cos(alpha0)), 1.0]) @ rotating
-
-
-def partial_weight_moments(u: float) -> tuple[tuple[float, float, float], ...]:
-    """Moments of the weights (u - v)^k / k! on v in [0, u], k = 0, 1, 2: (cos, sin, 1).
-
-    Integration by parts: k=0: (sin u, 1 - cos u, u); k=1: (1 - cos u, u - sin u, u^2/2);
-    k=2: (u - sin u, u^2/2 - 1 + cos u, u^3/6). At u = pi: (0, 2, pi), (2, pi, pi^2/2),
-    (pi, (pi^2 - 4)/2, pi^3/6). Checked against quadrature in tests/host_tools/sequences.
-    """
-    s, c = math.sin(u), math.cos(u)
-    return ((s, 1.0 - c, u), (1.0 - c, u - s, u * u / 2.0), (u - s, u * u / 2.0 - 1.0 + c, u**3 / 6.0))
-
-
-def motion_moments_b(motion: Motion, turned_rad: float = math.pi) -> np.ndarray:
-    """(3, 3, 3): [k] = integral over v in [0, u] of (u - v)^k / k! C_p^b(v) dv, u = turned_rad.
-
-    In time at gimbal rate W (v = W t): integral (t_u - t)^k / k! C dt = [k] / W^(k+1).
-    With u = pi (the whole motion) the values are cached.
-    """
-    if turned_rad == math.pi:
-        return _motion_moments(motion.code)
-    return np.array([_weighted_rotation_integral(motion, *m) for m in partial_weight_moments(turned_rad)])
-
-
-@lru_cache(maxsize=None)
-def _motion_moments(code: int) -> np.ndarray:
-    motion = MOTIONS[code]
-    moments = np.array([_weighted_rotation_integral(motion, *m) for m in partial_weight_moments(math.pi)])
-    moments.flags.writeable = False
-    return moments
-
-
 @lru_cache(maxsize=None)
 def exact_motion_integral(code: int) -> tuple[np.ndarray, np.ndarray]:
-    """K = integral C_p^b du over the motion as integer matrices (K2, Kpi): K = 2 K2 + pi Kpi."""
-    motion = MOTIONS[code]
-    k2 = np.rint(_weighted_rotation_integral(motion, 0.0, 1.0, 0.0)).astype(np.int64)
-    kpi = np.rint(_weighted_rotation_integral(motion, 0.0, 0.0, 1.0)).astype(np.int64)
-    return k2, kpi
+    """K = integral C_p^b du over the motion as integer matrices (K2, Kpi): K = 2 K2 + pi Kpi.
+
+    With ``C_p^b(u) = A0 + A1 cos u + B1 sin u`` (rotation_moments): K2 = B1, Kpi = A0.
+    """
+    a0, _, b1 = rotation_terms(code)
+    return b1, a0
 
 
 def term_forcing_p(motion: Motion, term: ErrorTerm) -> np.ndarray:

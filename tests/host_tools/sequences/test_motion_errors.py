@@ -16,7 +16,6 @@ from host_tools.sequences.motion_errors import (
     format_axis_errors,
     motion_errors_closed_form,
     motion_errors_numerical,
-    motion_moments_b,
     never_excited_terms,
     rate_direction_p,
 )
@@ -79,17 +78,6 @@ def test_rate_direction_is_the_kinematic_rate():
         dC = (C_p_b_motion(motion, u + h) - C_p_b_motion(motion, u - h)) / (2 * h)
         skew = C_p_b_motion(motion, u).T @ dC
         assert np.allclose([skew[2, 1], skew[0, 2], skew[1, 0]], rate_direction_p(motion), atol=1e-8)
-
-
-@pytest.mark.parametrize("motion", MOTIONS, ids=lambda m: m.name)
-@pytest.mark.parametrize("turned", (math.pi, 1.1))
-def test_moments_equal_quadrature(motion, turned):
-    """integral (u - v)^k / k! C_p^b(v) dv for k = 0, 1, 2, full and partial motions."""
-    moments = motion_moments_b(motion, turned)
-    for k in range(3):
-        numerical, _ = quad_vec(lambda v: (turned - v) ** k / math.factorial(k) * C_p_b_motion(motion, v),
-                                0.0, turned, epsabs=1e-13, epsrel=1e-13)
-        assert np.abs(moments[k] - numerical).max() < 1e-10
 
 
 def test_structure_of_table_2():

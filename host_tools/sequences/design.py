@@ -1,10 +1,12 @@
 """Exhaustive search of optimal rotation sequences by meet-in-the-middle.
 
 A sequence of N motions from a start attitude S is a path of N steps, 4 choices each
-(axis z/x, sign +/-): 4^N paths (over four billion at N = 16). It is *optimal* when
-the sum of its motions' attitude errors vanishes for every error term (condition 7.1),
-an exact test on the integer keys of host_tools.sequences.motion_errors ((2 n2 + pi npi) per term and
-axis, 12 x 3 x 2 integers per motion).
+(axis z/x, sign +/-): 4^N paths (over four billion at N = 16). It is *optimal*
+(sequences/verdict.py) when it is closed, the sum of its motions' attitude errors
+vanishes for every error term (condition 1), an exact test on the integer keys of
+host_tools.sequences.motion_errors ((2 n2 + pi npi) per term and axis, 12 x 3 x 2
+integers per motion), and its dwell is equal at A, B, C and D (condition 2, from the
+count of motions ending at each attitude).
 
 Meet in the middle: split the path into halves of N/2 steps. Enumerate every half from
 S (4^(N/2) of them, with their end attitude and key sum), and every half from each
@@ -15,15 +17,17 @@ matching (no float tolerance) by sorting: O(4^(N/2) log) plus one row per sequen
 
 Only even N: an odd chain cannot close (host_tools.sequences.motions: attitude parity).
 Supported N: 2 to 18. The halves hold 4^(N/2) paths per middle attitude with their
-keys and metrics (about 650 bytes each): at N = 18 that is 0.85 GB and about 12 s;
-N = 20 (4^10 halves) would need about 4 GB, the bench machine's limit.
+keys and metrics (about 1 kB each): at N = 18 that is about 1.3 GB;
+N = 20 (4^10 halves) would need about 6 GB, beyond the bench machine's 4 GB.
 
 Velocity and position metrics are linear in the error terms, so each half carries its
-own (phi, int phi, double int phi) per unit term from phi = 0, and a whole sequence's
-values follow by composition (validate.py: PeriodState.advance):
+own (phi, int phi, double int phi) per unit gyro term from phi = 0, and (dv, dp) per unit
+accelerometer term, and a whole sequence's values follow by composition
+(conditions.py: PeriodState.advance):
 ``I1 = I1_a + I1_b + phi_a P_b``, ``I2 = I2_a + I2_b + I1_a P_b + phi_a P_b^2 / 2``,
+``dv = dv_a + dv_b``, ``dp = dp_a + dp_b + dv_a P_b``,
 computed with numpy over all joined pairs at once. The norm is the RSS of the
-horizontal (E, N) components over the terms at their nominal sizes (validate.py), which
+horizontal (E, N) components over the 24 terms at their sizes (conditions.py), which
 does not depend on the heading (a rotation about up).
 """
 
@@ -43,6 +47,7 @@ from host_tools.sequences.conditions import (
     nominal_term_sizes,
     require_positive,
 )
+from host_tools.sequences.verdict import measure, residual_scaled
 from host_tools.sequences.motion_errors import TERMS, C_p_b_attitude, exact_motion_errors
 from host_tools.sequences.motions import ATTITUDES, MOTIONS, check_start, format_sequence
 
@@ -50,7 +55,7 @@ MIN_LENGTH, MAX_LENGTH = 2, 18
 #: Longest sequence for the dwell-aware search (plain enumeration of all 4^N paths).
 MAX_DWELL_AWARE_LENGTH = 10
 _END = np.array([ATTITUDES.index(m.end) for m in MOTIONS], dtype=np.int8)
-_ROWS = 200_000  # pairs per numpy chunk when computing metrics
+_ROWS = 100_000  # pairs per numpy chunk when computing metrics (about 0.3 GB of temporaries)
 
 
 def check_length(length: int, maximum: int = MAX_LENGTH) -> int:
@@ -96,32 +101,34 @@ class Halves:
     phi: np.ndarray        # (n, 12, 2) horizontal phi at the end, per unit term (body = ENU at heading 0)
     int_phi: np.ndarray    # (n, 12, 2)
     double_int_phi: np.ndarray
+    accel_dv: np.ndarray   # (n, 12, 2) horizontal velocity error per unit accelerometer term
+    accel_dp: np.ndarray   # (n, 12, 2)
     angle_range: np.ndarray  # (n, 2 gimbals, 3) net, max, min of the unwrapped angle, deg
     end_counts: np.ndarray   # (n, 4) motions ending at A, B, C, D
     duration_s: float
 
 
-def _step_effects(rate_rad_s: float, dwell_s: float):
-    """Per code: (g0, g1, g2) horizontal (12, 2) of one step (motion + dwell) from zero, and its duration."""
+def _step_effects(rate_rad_s: float, dwell_s: float, g_mps2: float):
+    """Per code, one step (motion + dwell) from rest, horizontal (16, 12, 2) each: gyro (phi, I1, I2),
+    accelerometer (dv, dp); and the step's duration."""
     effects, duration = [], math.pi / rate_rad_s + dwell_s
     for motion in MOTIONS:
         state = PeriodState()
-        state.advance(motion_segment(motion, rate_rad_s))
-        state.advance(dwell_segment(motion.end, dwell_s))
-        effects.append((state.phi[:, :2], state.int_phi[:, :2], state.double_int_phi[:, :2]))
-    g = [np.array([e[k] for e in effects]) for k in range(3)]   # each (16, 12, 2)
-    return g, duration
+        state.advance(motion_segment(motion, rate_rad_s, g_mps2))
+        state.advance(dwell_segment(motion.end, dwell_s, g_mps2))
+        effects.append((state.phi, state.int_phi, state.double_int_phi, state.accel_dv, state.accel_dp))
+    return [np.array([e[k][:, :2] for e in effects]) for k in range(5)], duration
 
 
-def enumerate_halves(start: str, length: int, rate_rad_s: float, dwell_s: float) -> Halves:
+def enumerate_halves(start: str, length: int, rate_rad_s: float, dwell_s: float, g_mps2: float) -> Halves:
     """All 4^length paths from ``start`` with their keys and per-unit-term metrics."""
     keys_table = _motion_keys()
-    (g0, g1, g2), T = _step_effects(rate_rad_s, dwell_s)
+    (g0, g1, g2, a0, a1), T = _step_effects(rate_rad_s, dwell_s, g_mps2)
     codes = np.zeros((1, 0), dtype=np.int8)
     at = np.array([ATTITUDES.index(start)], dtype=np.int8)
     keys = np.zeros((1, keys_table.shape[1]), dtype=np.int8)
     phi = np.zeros((1, len(TERMS), 2))
-    i1, i2 = phi.copy(), phi.copy()
+    i1, i2, av, ap = phi.copy(), phi.copy(), phi.copy(), phi.copy()
     angles = np.zeros((1, 2, 3))   # net, max, min per gimbal
     counts = np.zeros((1, 4), dtype=np.int16)
     for _ in range(length):
@@ -135,6 +142,8 @@ def enumerate_halves(start: str, length: int, rate_rad_s: float, dwell_s: float)
         i2 = i2[parent] + i1[parent] * T + p * T * T / 2.0 + g2[code]
         i1 = i1[parent] + p * T + g1[code]
         phi = p + g0[code]
+        ap = ap[parent] + av[parent] * T + a1[code]
+        av = av[parent] + a0[code]
         delta = np.zeros((n, 2))
         gimbal = (code // 2) % 2                     # 0 outer (z), 1 inner (x)
         delta[np.arange(n), gimbal] = np.where(code % 2, -180.0, 180.0)
@@ -145,7 +154,7 @@ def enumerate_halves(start: str, length: int, rate_rad_s: float, dwell_s: float)
         at = _END[code]
         counts = counts[parent].copy()
         counts[np.arange(n), at] += 1
-    return Halves(start, codes, at, keys, phi, i1, i2, angles, counts, length * T)
+    return Halves(start, codes, at, keys, phi, i1, i2, av, ap, angles, counts, length * T)
 
 
 def _join(ids_a: np.ndarray, ids_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,22 +178,26 @@ def _join(ids_a: np.ndarray, ids_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 @dataclass
 class DesignResult:
-    """The optimal sequences of one length from one start, and their metrics."""
+    """The optimal sequences of one length from one start (conditions 1 and 2), and their metrics."""
 
     length: int
     start: str
     rate_rad_s: float
     dwell_s: float
     period_s: float
+    attitude_cancelled: int   # closed sequences meeting condition 1; the M rows also meet 2 (optimal)
     first: np.ndarray         # (M,) index into halves_a
     second: np.ndarray        # (M,) index into halves_b (concatenated over the middle attitudes)
     halves_a: Halves
     codes_b: np.ndarray       # (n_b, length/2)
+    values: np.ndarray        # (24,) the term sizes of ALL_TERMS the metrics use (SI)
+    requirements: tuple       # verdict.Requirement, each bounding the metrics
     dv_norm_mps: np.ndarray   # (M,)
     dp_norm_m: np.ndarray     # (M,)
-    dv_max_mps: np.ndarray    # (M,) largest |dv| of one term at its nominal size
+    largest_dv_term: np.ndarray  # (M,) index into ALL_TERMS of the largest velocity residual
+    largest_dp_term: np.ndarray  # (M,) the same for position
+    meets: np.ndarray         # (M,) bool: every requirement met (all True without requirements)
     winding_deg: np.ndarray   # (M, 2 gimbals, 3) net, max, min
-    dwell_balanced: np.ndarray  # (M,) bool: condition 7.2
 
     @property
     def count(self) -> int:
@@ -204,25 +217,31 @@ class DesignResult:
 
 
 def design(length: int, start: str = "A", rate_rad_s: float = math.radians(10.0), dwell_s: float = 10.0,
-           latitude_deg: float = 37.0, metrics: bool = True) -> DesignResult:
-    """Every feasible, closed sequence of ``length`` motions from ``start`` meeting condition 7.1.
+           latitude_deg: float = 37.0, metrics: bool = True, values: np.ndarray | None = None,
+           requirements=()) -> DesignResult:
+    """Every optimal sequence of ``length`` motions from ``start``: feasible, closed, meeting
+    condition 1 (exact keys) and 2 (equal dwell at A, B, C, D; every one found at 8, 12, 16 does).
 
-    With ``metrics`` the velocity/position norms (validate.NORM_DEFINITION, per period),
-    the gimbal winding and the dwell balance are computed for every one of them.
+    With ``metrics`` the velocity/position norms (conditions.NORM_DEFINITION, per period,
+    the terms at ``values`` (24,), nominal by default), the largest terms, the
+    ``requirements`` (verdict.Requirement), the gimbal winding and the dwell balance are
+    computed for every one of them.
     """
     check_length(length)
     check_start(start)
     require_positive(rate_rad_s, "--rate")
     require_positive(dwell_s, "--dwell")
+    g_mps2 = float(normal_gravity(math.radians(latitude_deg)))
+    values = nominal_term_sizes() if values is None else np.asarray(values, dtype=float)
     h = length // 2
-    halves_a = enumerate_halves(start, h, rate_rad_s, dwell_s)
+    halves_a = enumerate_halves(start, h, rate_rad_s, dwell_s, g_mps2)
     target = ATTITUDES.index(start)
     firsts, seconds, parts_b, offset = [], [], [], 0
     for middle in ATTITUDES:
         in_a = np.flatnonzero(halves_a.end == ATTITUDES.index(middle))
         if not len(in_a):
             continue
-        halves_b = enumerate_halves(middle, h, rate_rad_s, dwell_s)
+        halves_b = enumerate_halves(middle, h, rate_rad_s, dwell_s, g_mps2)
         back = np.flatnonzero(halves_b.end == target)
         part = _subset(halves_b, back)
         ia, ib = _join(_pack(halves_a.keys[in_a]), _pack(-part.keys))
@@ -232,52 +251,68 @@ def design(length: int, start: str = "A", rate_rad_s: float = math.radians(10.0)
         offset += len(back)
     first, second = np.concatenate(firsts), np.concatenate(seconds)
     halves_b = _concat_halves(parts_b)
+    counts = halves_a.end_counts[first] + halves_b.end_counts[second]
+    balanced = np.all(counts == counts[:, :1], axis=1)          # condition 2: equal dwell at A-D
+    attitude_cancelled = len(first)
+    first, second = first[balanced], second[balanced]
     order = np.lexsort(np.concatenate([halves_b.codes[second].T[::-1], halves_a.codes[first].T[::-1]]))
     first, second = first[order], second[order]
-    result = DesignResult(length, start, rate_rad_s, dwell_s, halves_a.duration_s * 2, first, second,
-                          halves_a, halves_b.codes, *([np.zeros(0)] * 4), np.zeros(0, dtype=bool))
+    empty = np.zeros(0)
+    result = DesignResult(length, start, rate_rad_s, dwell_s, halves_a.duration_s * 2, attitude_cancelled,
+                          first, second, halves_a, halves_b.codes, values, tuple(requirements), empty, empty,
+                          empty.astype(int), empty.astype(int), empty.astype(bool), empty)
     if metrics:
-        _fill_metrics(result, halves_b, float(normal_gravity(math.radians(latitude_deg))))
+        _fill_metrics(result, halves_b, g_mps2)
     return result
 
 
 def _subset(halves: Halves, rows: np.ndarray) -> Halves:
-    return Halves(halves.start, halves.codes[rows], halves.end[rows], halves.keys[rows], halves.phi[rows],
-                  halves.int_phi[rows], halves.double_int_phi[rows], halves.angle_range[rows],
-                  halves.end_counts[rows], halves.duration_s)
+    return Halves(halves.start, *(getattr(halves, n)[rows] for n in _PER_PATH), halves.duration_s)
+
+
+#: The per-path fields of Halves, in its order.
+_PER_PATH = ("codes", "end", "keys", "phi", "int_phi", "double_int_phi", "accel_dv", "accel_dp",
+             "angle_range", "end_counts")
 
 
 def _concat_halves(parts: list[Halves]) -> Halves:
     """The second halves of every middle attitude as one table (they all end at the start)."""
-    names = ("codes", "end", "keys", "phi", "int_phi", "double_int_phi", "angle_range", "end_counts")
-    return Halves(parts[0].start, *(np.concatenate([getattr(p, n) for p in parts]) for n in names),
+    return Halves(parts[0].start, *(np.concatenate([getattr(p, n) for p in parts]) for n in _PER_PATH),
                   parts[0].duration_s)
 
 
 def _fill_metrics(result: DesignResult, halves_b: Halves, g_mps2: float) -> None:
-    a, P = result.halves_a, halves_b.duration_s
-    sizes = nominal_term_sizes()[None, :, None] * g_mps2
-    M = result.count
-    dv_norm, dp_norm, dv_max = np.empty(M), np.empty(M), np.empty(M)
+    a, P, M = result.halves_a, halves_b.duration_s, result.count
+    dv_norm, dp_norm, meets = np.empty(M), np.empty(M), np.ones(M, dtype=bool)
+    largest_dv, largest_dp = np.empty(M, dtype=np.int64), np.empty(M, dtype=np.int64)
     winding = np.empty((M, 2, 3))
     for lo in range(0, M, _ROWS):
-        ia, ib = result.first[lo: lo + _ROWS], result.second[lo: lo + _ROWS]
-        phi_a, i1_a = a.phi[ia], a.int_phi[ia]
+        rows = slice(lo, lo + _ROWS)
+        ia, ib = result.first[rows], result.second[rows]
+        phi_a, i1_a, av_a = a.phi[ia], a.int_phi[ia], a.accel_dv[ia]
         i1 = i1_a + halves_b.int_phi[ib] + phi_a * P
         i2 = a.double_int_phi[ia] + halves_b.double_int_phi[ib] + i1_a * P + phi_a * P * P / 2.0
-        dv, dp = i1 * sizes, i2 * sizes    # |dv| per term and axis (E/N swapped, same norm)
-        dv_norm[lo: lo + _ROWS] = np.sqrt(np.einsum("ijk,ijk->i", dv, dv))
-        dp_norm[lo: lo + _ROWS] = np.sqrt(np.einsum("ijk,ijk->i", dp, dp))
-        dv_max[lo: lo + _ROWS] = np.abs(dv).max(axis=(1, 2))
+        av = av_a + halves_b.accel_dv[ib]
+        ap = a.accel_dp[ia] + halves_b.accel_dp[ib] + av_a * P
+        dv_per_unit = np.concatenate([g_mps2 * np.stack([-i1[..., 1], i1[..., 0]], -1), av], axis=1)
+        dp_per_unit = np.concatenate([g_mps2 * np.stack([-i2[..., 1], i2[..., 0]], -1), ap], axis=1)
+        dv = residual_scaled("velocity", dv_per_unit, dp_per_unit, result.values)    # (n, 24, 2) mm/s
+        dp = residual_scaled("position", dv_per_unit, dp_per_unit, result.values)    # m
+        dv_norm[rows] = np.sqrt(np.einsum("ijk,ijk->i", dv, dv)) * 1e-3
+        dp_norm[rows] = np.sqrt(np.einsum("ijk,ijk->i", dp, dp))
+        largest_dv[rows] = np.argmax(np.einsum("ijk,ijk->ij", dv, dv), axis=1)
+        largest_dp[rows] = np.argmax(np.einsum("ijk,ijk->ij", dp, dp), axis=1)
+        for requirement in result.requirements:
+            scaled = dv if requirement.quantity == "velocity" else dp
+            meets[rows] &= measure(requirement, scaled) <= requirement.limit
         wa, wb = a.angle_range[ia], halves_b.angle_range[ib]
         net_a = wa[:, :, 0]
-        winding[lo: lo + _ROWS, :, 0] = net_a + wb[:, :, 0]
-        winding[lo: lo + _ROWS, :, 1] = np.maximum(wa[:, :, 1], net_a + wb[:, :, 1])
-        winding[lo: lo + _ROWS, :, 2] = np.minimum(wa[:, :, 2], net_a + wb[:, :, 2])
-    counts = a.end_counts[result.first] + halves_b.end_counts[result.second]
-    result.dv_norm_mps, result.dp_norm_m, result.dv_max_mps = dv_norm, dp_norm, dv_max
+        winding[rows, :, 0] = net_a + wb[:, :, 0]
+        winding[rows, :, 1] = np.maximum(wa[:, :, 1], net_a + wb[:, :, 1])
+        winding[rows, :, 2] = np.minimum(wa[:, :, 2], net_a + wb[:, :, 2])
+    result.dv_norm_mps, result.dp_norm_m, result.meets = dv_norm, dp_norm, meets
+    result.largest_dv_term, result.largest_dp_term = largest_dv, largest_dp
     result.winding_deg = winding
-    result.dwell_balanced = np.all(counts == counts[:, :1], axis=1)
 
 
 def rank(result: DesignResult, by: str) -> np.ndarray:
@@ -313,7 +348,7 @@ def dwell_aware_search(length: int, start: str = "A") -> tuple[int, int, list[Dw
     """
     check_length(length, MAX_DWELL_AWARE_LENGTH)
     check_start(start)
-    halves = enumerate_halves(start, length, math.radians(10.0), 1.0)
+    halves = enumerate_halves(start, length, math.radians(10.0), 1.0, float(normal_gravity(0.0)))
     closed = np.flatnonzero(halves.end == ATTITUDES.index(start))
     codes = halves.codes[closed]
     keys = np.array([exact_motion_errors(c) for c in range(16)])[codes].sum(axis=1)   # (n, 12, 3, 2)

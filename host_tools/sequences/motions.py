@@ -178,3 +178,29 @@ def resolve_sequence(text: str, db) -> tuple[int, list | None]:
     motions = parse_sequence(text)
     check_chain(motions, closed=True)
     return 0, motions
+
+
+def builtin_sequence_steps(db) -> dict[str, str]:
+    """{name: steps} of the device's built-in sequences, from the DBC (the contract both sides
+    share): the names of SequenceId's value table, the steps from its comment ("OPT8: Az+ ...;")."""
+    comment = db.get_message_by_name("HostCommand").get_signal_by_name("SequenceId").comment or ""
+    steps = {}
+    for name in builtin_sequence_ids(db):
+        match = re.search(rf"\b{re.escape(name)}: ((?:[A-D][zx][+-][ ,]*)+)", comment)
+        if match:
+            steps[name] = match.group(1).strip(" ,")
+    return steps
+
+
+def named_or_steps(text: str) -> tuple[str | None, list[Motion]]:
+    """(the built-in name or None, the motions) of a built-in name (OPT8, OPT16, FLIP_Z: the
+    DBC's) or of steps "Az+ Dz+ ...". Raises UsageError naming the bad token or name."""
+    word = text.strip()
+    if word and not re.search(r"[\s,+-]", word):      # one token without a sign: a name
+        from host_tools.contract.dbc import load_database
+        steps = builtin_sequence_steps(load_database())
+        if word.upper() in steps:
+            return word.upper(), parse_sequence(steps[word.upper()])
+        raise UsageError(f"unknown sequence '{word}': give steps like 'Az+ Dz+ Ax+ Bz-' or a built-in "
+                         f"name ({', '.join(steps)})")
+    return None, parse_sequence(text)

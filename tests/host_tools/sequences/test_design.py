@@ -2,12 +2,14 @@
 
 import itertools
 import math
+import re
 
 import numpy as np
 import pytest
 
 from host_tools.cli import main
-from host_tools.sequences.conditions import validate_sequence, validate_text
+from host_tools.sequences.conditions import ALL_TERMS, nominal_term_sizes, validate_sequence, validate_text
+from host_tools.sequences.verdict import largest_term, parse_requirement, residual_scaled
 from host_tools.sequences.design import design, dwell_aware_search, enumerate_halves, rank
 from host_tools.sequences.motion_errors import exact_motion_errors
 from host_tools.sequences.motions import ATTITUDES, MOTIONS, check_chain, parse_sequence
@@ -51,7 +53,7 @@ def test_optimal_8_exist_and_match_brute_force():
     result = design(8)
     assert result.count == 32
     assert _rows(result) == set(_brute_force(8))
-    assert result.dwell_balanced.all()
+    assert result.attitude_cancelled == 32    # every one also has equal dwells (condition 2)
     for row in range(result.count):   # each one passes the validator's attitude and dwell conditions
         v = validate_sequence([MOTIONS[c] for c in result.codes(np.array([row]))[0]], 0.2, 3.0)
         assert v.attitude_ok.all() and v.dwell_ok
@@ -108,7 +110,7 @@ def test_opt16_is_found_and_lengths_2_mod_4_have_none(sixteen):
 
 
 def test_halves_keys_are_the_sums_of_the_steps():
-    halves = enumerate_halves("C", 3, 0.2, 4.0)
+    halves = enumerate_halves("C", 3, 0.2, 4.0, 9.8)
     assert len(halves.codes) == 64
     for row in (0, 17, 63):
         codes = halves.codes[row]
@@ -125,9 +127,23 @@ def test_metrics_equal_the_validator(rate_dps, dwell_s):
         v = validate_text(result.sequence_text(row), rate_dps, dwell_s)
         assert result.dv_norm_mps[row] == pytest.approx(v.norm(v.dv_mps), rel=1e-9)
         assert result.dp_norm_m[row] == pytest.approx(v.norm(v.dp_m), rel=1e-9)
+        for quantity, largest in (("velocity", result.largest_dv_term), ("position", result.largest_dp_term)):
+            scaled = residual_scaled(quantity, v.dv_mps, v.dp_m, nominal_term_sizes())
+            assert ALL_TERMS[largest[row]] == largest_term(scaled)[0]
         w = v.winding_deg
         assert result.winding_deg[row, 0, 0] == w["outer"]["net"] and result.winding_deg[row, 1, 0] == w["inner"]["net"]
         assert result.peak_travel_deg[row] == max(w["outer"]["peak"], w["inner"]["peak"])
+
+
+def test_requirements_filter_like_the_validator():
+    result = design(12, requirements=(parse_requirement("velocity=250"), parse_requirement("position:m_zx=20")))
+    assert 0 < result.meets.sum() < result.count
+    for row in (int(np.argmax(result.meets)), int(np.argmin(result.meets))):
+        v = validate_text(result.sequence_text(row), 10.0, 10.0)
+        dv = residual_scaled("velocity", v.dv_mps, v.dp_m, nominal_term_sizes())
+        dp = residual_scaled("position", v.dv_mps, v.dp_m, nominal_term_sizes())
+        within = np.sqrt(np.sum(dv**2)) <= 250 and np.hypot(*dp[ALL_TERMS.index("m_zx")]) <= 20
+        assert bool(result.meets[row]) == within
 
 
 def test_rank_orders():
@@ -161,7 +177,7 @@ def test_cli_count_last_line(capsys):
 
 def test_cli_top_lists(capsys):
     status, out, _ = _run(capsys, "--length", "8", "--rank", "position", "--top", "3")
-    lines = [line for line in out.splitlines() if line.strip()[:1].isdigit()]
+    lines = [line for line in out.splitlines() if re.match(r"\s+\d+\s+[A-D][zx][+-]", line)]
     assert status == 0 and len(lines) == 3
 
 

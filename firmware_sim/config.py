@@ -22,13 +22,10 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
 
+from .config_base import MAX_RATE_DPS, MIN_RATE_DPS, ConfigError
+from .vehicle import VehicleConfig, vehicle_config_from_dict
+
 IMU_FORMATS = ("classic", "fd")
-MAX_RATE_DPS = 100.0
-"""Highest gimbal rate, deg/s: ``[gimbal] rate_dps`` and HostCommand SET_RATE."""
-
-
-class ConfigError(ValueError):
-    """A configuration file or value is invalid; the message is one line naming the key."""
 
 
 # --- value checks: each returns None when fine, else the reason ---------------------------
@@ -133,7 +130,7 @@ class GimbalConfig(_Table):
     """``[gimbal]``: rate (deg/s), dwell (s), acceleration (deg/s^2; 0 = instant), travel limits (deg)."""
 
     TABLE: ClassVar[str] = "gimbal"
-    rate_dps: float = _spec(10.0, "float", _range(0, MAX_RATE_DPS, lo_open=True))
+    rate_dps: float = _spec(10.0, "float", _range(MIN_RATE_DPS, MAX_RATE_DPS))
     dwell_s: float = _spec(10.0, "float", _non_negative)
     accel_dps2: float = _spec(0.0, "float", _non_negative)
     outer_travel_limit_deg: float = _spec(math.inf, "float", _positive_or_inf)
@@ -210,6 +207,7 @@ class FirmwareConfig:
     site: SiteConfig = field(default_factory=SiteConfig)
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
     errors: SensorErrors = field(default_factory=SensorErrors)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
 
 
 _TOP_TABLES: dict[str, type] = {"imu": ImuConfig, "gimbal": GimbalConfig, "site": SiteConfig,
@@ -241,6 +239,8 @@ def config_from_dict(data: dict[str, Any]) -> FirmwareConfig:
                                       else f"unknown key [errors] {sub}")
                 errors[sub] = _build_table(_ERROR_TABLES[sub], f"errors.{sub}", sub_value)
             tables["errors"] = SensorErrors(**errors)
+        elif name == "vehicle":
+            tables["vehicle"] = vehicle_config_from_dict(value)
         elif name in _TOP_TABLES:
             tables[name] = _build_table(_TOP_TABLES[name], name, value)
         elif isinstance(value, dict):
@@ -266,6 +266,8 @@ def load_config(path: str | os.PathLike | None) -> FirmwareConfig:
         raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{where}: not a UTF-8 text file (TOML is UTF-8): byte {exc.start}") from None
     try:
         return config_from_dict(data)
     except ConfigError as exc:

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host_tools.error_config import load_error_config
-from host_tools.exceptions import UsageError
+from host_tools.arguments import number
+from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS, load_error_config
 from host_tools.sequences.conditions import (
     NOMINAL_ACCEL_BIAS_UG,
     NOMINAL_BIAS_DPH,
@@ -27,14 +27,15 @@ NOMINAL_SIZES_TEXT = (f"nominal (gyro {NOMINAL_BIAS_DPH:g} deg/h, {NOMINAL_SCALE
 
 def add_arguments(parser, heading: bool = True) -> None:
     """--rate, --dwell, --latitude, [--heading], --errors, --require."""
-    parser.add_argument("--rate", type=float, default=None, metavar="DEG_S",
+    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), default=None, metavar="DEG_S",
                         help="gimbal rate of every motion, deg/s (default: --errors file's, else 10)")
-    parser.add_argument("--dwell", type=float, default=None, metavar="S",
+    parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S, low_open=True), default=None, metavar="S",
                         help="dwell after every motion, s (default: --errors file's, else 10)")
     if heading:
-        parser.add_argument("--heading", type=float, default=None, metavar="DEG",
+        parser.add_argument("--heading", type=number(float, -360, 360), default=None, metavar="DEG",
                             help="vehicle heading, deg clockwise from north (default: --errors file's, else 0)")
-    parser.add_argument("--latitude", type=float, default=None, metavar="DEG",
+    parser.add_argument("--latitude", type=number(float, -90, 90, low_open=True, high_open=True), default=None,
+                        metavar="DEG",
                         help="latitude for g (and the full model), deg (default: --errors file's, else 37)")
     parser.add_argument("--errors", default=None, metavar="FILE",
                         help="the emulator's TOML (docs/config.md, what rins-fw --config reads): its gyro and "
@@ -72,10 +73,6 @@ def resolve(args) -> Settings:
     latitude = _pick(args.latitude, config and math.degrees(config.site.latitude_rad), 37.0)
     require_positive(rate_dps, "--rate" if args.rate is not None or not config else "[gimbal] rate_dps of --errors")
     require_positive(dwell_s, "--dwell" if args.dwell is not None or not config else "[gimbal] dwell_s of --errors")
-    if not math.isfinite(heading):
-        raise UsageError(f"--heading must be a finite number, got {heading:g}")
-    if not -90.0 < latitude < 90.0:
-        raise UsageError(f"--latitude must be between -90 and 90, got {latitude:g}")
     values = term_values(config) if config else nominal_term_sizes()
     sizes = f"from {args.errors}" if config else NOMINAL_SIZES_TEXT
     return Settings(rate_dps, dwell_s, heading, latitude, values, sizes, requirements)

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
+from host_tools.arguments import number
 from host_tools.commands import _sequence_options
-from host_tools.exceptions import UsageError
 from host_tools.sequences.conditions import ALL_TERMS, NORM_DEFINITION
 from host_tools.sequences.design import (
     MAX_DWELL_AWARE_LENGTH,
@@ -27,7 +27,7 @@ HELP = "find every optimal sequence of N motions (closed, attitude error cancell
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--length", type=int, required=True, metavar="N",
+    parser.add_argument("--length", type=number(int), required=True, metavar="N",
                         help=f"number of motions, even, {MIN_LENGTH} to {MAX_LENGTH}")
     parser.add_argument("--start", default="A", metavar="ATT", help="start attitude A, B, C or D (default A)")
     parser.add_argument("--count", action="store_true",
@@ -35,7 +35,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--rank", default="velocity", choices=("velocity", "position", "winding"),
                         help="order by the velocity or position residual norm per period (24 terms), or by "
                              "gimbal winding")
-    parser.add_argument("--top", type=int, default=10, metavar="K", help="list the best K (default 10)")
+    parser.add_argument("--top", type=number(int, 1), default=10, metavar="K", help="list the best K (default 10)")
     _sequence_options.add_arguments(parser, heading=False)
     parser.add_argument("--with-dwells", action="store_true",
                         help=f"instead: the closed sequences (N <= {MAX_DWELL_AWARE_LENGTH}) whose attitude error "
@@ -68,8 +68,6 @@ examples:
 def run(args) -> int:
     check_length(args.length, MAX_DWELL_AWARE_LENGTH if args.with_dwells else MAX_LENGTH)
     check_start(args.start)
-    if args.top < 1:
-        raise UsageError(f"--top must be at least 1, got {args.top}")
     settings = _sequence_options.resolve(args)
     if args.with_dwells:
         return _run_with_dwells(args)

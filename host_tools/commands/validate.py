@@ -7,6 +7,7 @@ only with --require (sequences/verdict.py). ``--compare`` prints a report card i
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 
@@ -14,6 +15,8 @@ import numpy as np
 
 from host_tools.commands import _sequence_options
 from host_tools.exceptions import UsageError
+from host_tools.outputs import OutputSet
+from host_tools.plots import save_figure
 from host_tools.sequences.accel_errors import ACCEL_TERMS
 from host_tools.sequences.conditions import (
     ALL_TERMS,
@@ -88,6 +91,13 @@ examples:
 
 
 def run(args) -> int:
+    with OutputSet(inputs=[args.errors]) as outputs:
+        if args.plot:
+            outputs.add(args.plot, "--plot", suffixes=(".png",))
+        return _run(args, outputs)
+
+
+def _run(args, outputs: OutputSet) -> int:
     settings = _sequence_options.resolve(args)
     if args.start is not None:
         check_start(args.start)
@@ -104,12 +114,25 @@ def run(args) -> int:
     verdict = judge(result, settings.values, settings.requirements)
     full = full_model_period(result, math.radians(settings.latitude_deg)) if args.model == "full" else None
     if args.plot:
-        plot_validation(result, settings.values, args.plot)
+        plot_validation(result, settings.values, outputs.temporary(args.plot))
     if args.json:
-        print(json.dumps(_as_json(result, settings, verdict, full, name), indent=1))
+        print(json.dumps(_as_json(result, settings, verdict, full, name), indent=1, allow_nan=False))
     else:
         _print_report(result, settings, verdict, full, name)
     return verdict.exit_status
+
+
+def executed_verdict(steps: str, rate_dps: float, dwell_s: float, errors: str) -> dict:
+    """What ``rins-host validate STEPS --rate R --dwell D --errors FILE`` concludes, by the same code:
+    its argv, its graded line, its verdict line and the verdict's JSON (for the demo summary)."""
+    argv = ["validate", steps, "--rate", repr(float(rate_dps)), "--dwell", repr(float(dwell_s)), "--errors", str(errors)]
+    args = argparse.Namespace(steps=steps, rate=float(rate_dps), dwell=float(dwell_s), heading=None, latitude=None,
+                              errors=str(errors), require=[], start=None)
+    settings = _sequence_options.resolve(args)
+    _, result = _validate(steps, args, settings)
+    verdict = judge(result, settings.values, settings.requirements)
+    return {"validate_argv": argv, "graded_line": graded_line(result, settings.values), "verdict_line": verdict.line,
+            **verdict.as_json()}
 
 
 def _validate(text: str, args, settings) -> tuple[str | None, Validation]:
@@ -282,7 +305,7 @@ def _run_compare(args, settings) -> int:
         print(json.dumps({"rate_dps": settings.rate_dps, "dwell_s": settings.dwell_s,
                           "term_sizes": settings.sizes_text, "norm_definition": NORM_DEFINITION,
                           "requirements": [str(r) for r in settings.requirements],
-                          "exit_status": status, "rows": rows}, indent=1))
+                          "exit_status": status, "rows": rows}, indent=1, allow_nan=False))
         return status
     width = max(len("sequence"), *(len(row["sequence"]) for row in rows))
     print(f"report card: W = {settings.rate_dps:g} deg/s, dwell {settings.dwell_s:g} s, term sizes "
@@ -338,9 +361,4 @@ def plot_validation(result: Validation, values: np.ndarray, path: str) -> None:
     fig.suptitle(f"{format_sequence(result.motions)}: W {math.degrees(result.rate_rad_s):g} deg/s, "
                  f"dwell {result.dwell_s:g} s (simplified model)", fontsize=9)
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=100)
-    except OSError as exc:
-        raise UsageError(f"cannot write the plot {path}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, dpi=100)

@@ -51,6 +51,8 @@ ACCEL_TERMS = tuple(f"{name[0]}a{name[1:]}" for name in TERMS)
 ACCEL_BIAS_TERMS = ACCEL_TERMS[:3]
 #: The same unit forms as the gyro's: a bias vector or a matrix E (M[i][j] = m_ij).
 ACCEL_ERROR_TERMS: tuple[ErrorTerm, ...] = tuple(ErrorTerm(a, t.bias, t.matrix) for a, t in zip(ACCEL_TERMS, ERROR_TERMS))
+#: (symbol, per rate) in the formulas: dv = (2 n2 + (pi/2) n_half) b/W or ... g e/W.
+ACCEL_SYMBOLS = tuple((name if name in ACCEL_BIAS_TERMS else f"g {name}", True) for name in ACCEL_TERMS)
 _BIASES = np.array([t.bias for t in ACCEL_ERROR_TERMS])       # (12, 3)
 _MATRICES = np.array([t.matrix for t in ACCEL_ERROR_TERMS])   # (12, 3, 3)
 _IS_BIAS = np.array([t.is_bias for t in ACCEL_ERROR_TERMS])
@@ -166,3 +168,11 @@ def accel_never_excited_terms() -> tuple[str, ...]:
     for attitude in ATTITUDES:
         silent &= ~_horizontal_excitation(attitude)
     return tuple(name for name, s in zip(ACCEL_TERMS, silent) if s)
+
+
+def accel_motion_table(rate_rad_s: float, g_mps2: float) -> list[dict]:
+    """One row per motion: ``exact`` (12, 3, 2) and ``closed``, ``numerical`` (12, 3) velocity
+    errors per unit accelerometer term, nav frame (C_b^n = I), m/s (biases per m/s^2)."""
+    return [{"motion": motion, "exact": exact_motion_accel_errors(motion.code),
+             "closed": motion_accel_closed_form(motion, rate_rad_s, g_mps2),
+             "numerical": motion_accel_numerical(motion, rate_rad_s, g_mps2)} for motion in MOTIONS]

@@ -47,9 +47,9 @@ from host_tools.sequences.conditions import (
     nominal_term_sizes,
     require_positive,
 )
-from host_tools.sequences.verdict import measure, residual_scaled
 from host_tools.sequences.motion_errors import TERMS, C_p_b_attitude, exact_motion_errors
 from host_tools.sequences.motions import ATTITUDES, MOTIONS, check_start, format_sequence
+from host_tools.sequences.verdict import measure, residual_scaled
 
 MIN_LENGTH, MAX_LENGTH = 2, 18
 #: Longest sequence for the dwell-aware search (plain enumeration of all 4^N paths).

@@ -178,14 +178,21 @@ def motion_errors_numerical(motion: Motion, rate_rad_s: float, C_b_n: np.ndarray
     return result
 
 
-def format_exact(n2: int, npi: int, symbol: str, per_rate: bool) -> str:
-    """Render (2 n2 + pi npi) * symbol [/W] as text, e.g. '+2 b_y/W', '-pi s_z', '0'."""
+def _pi_text(count: int, half_pi: bool) -> str:
+    """|count| pi (or |count| pi/2) as text: 'pi', '3 pi', 'pi/2', '3 pi/2'."""
+    halves = abs(count) * (1 if half_pi else 2)
+    if halves % 2:
+        return "pi/2" if halves == 1 else f"{halves} pi/2"
+    return "pi" if halves == 2 else f"{halves // 2} pi"
+
+
+def format_exact(n2: int, npi: int, symbol: str, per_rate: bool, half_pi: bool = False) -> str:
+    """Render (2 n2 + pi npi) * symbol [/W] as text, e.g. '+2 b_y/W', '-pi s_z', '0';
+    with ``half_pi`` the second count is in units of pi/2 (the accelerometer's)."""
     parts = []
-    for count, unit in ((n2, "2"), (npi, "pi")):
+    for count, is_pi in ((n2, False), (npi, True)):
         if count:
-            magnitude = abs(count) * (2 if unit == "2" else 1)
-            text = str(magnitude) if unit == "2" else ("pi" if abs(count) == 1 else f"{abs(count)} pi")
-            parts.append(("+" if count > 0 else "-") + text)
+            parts.append(("+" if count > 0 else "-") + (_pi_text(count, half_pi) if is_pi else str(2 * abs(count))))
     if not parts:
         return "0"
     coefficient = " ".join(parts)
@@ -194,10 +201,14 @@ def format_exact(n2: int, npi: int, symbol: str, per_rate: bool) -> str:
     return f"{coefficient} {symbol}" + ("/W" if per_rate else "")
 
 
-def format_axis_errors(exact_axis: np.ndarray) -> str:
+#: (symbol, per rate) of each gyro term in the formulas: the biases' errors scale with 1/W.
+GYRO_SYMBOLS = tuple((name, name in BIAS_TERMS) for name in TERMS)
+
+
+def format_axis_errors(exact_axis: np.ndarray, symbols=GYRO_SYMBOLS, half_pi: bool = False) -> str:
     """One nav axis of a motion's (or sequence's) exact error as a sum of terms, e.g. '+2 b_y/W +2 m_yz'."""
-    pieces = [format_exact(int(exact_axis[t, 0]), int(exact_axis[t, 1]), name, name in BIAS_TERMS)
-              for t, name in enumerate(TERMS)]
+    pieces = [format_exact(int(exact_axis[t, 0]), int(exact_axis[t, 1]), symbol, per_rate, half_pi)
+              for t, (symbol, per_rate) in enumerate(symbols)]
     pieces = [p for p in pieces if p != "0"]
     return " ".join(pieces) if pieces else "0"
 

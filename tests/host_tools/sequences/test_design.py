@@ -9,10 +9,10 @@ import pytest
 
 from host_tools.cli import main
 from host_tools.sequences.conditions import ALL_TERMS, nominal_term_sizes, validate_sequence, validate_text
-from host_tools.sequences.verdict import largest_term, parse_requirement, residual_scaled
 from host_tools.sequences.design import design, dwell_aware_search, enumerate_halves, rank
 from host_tools.sequences.motion_errors import exact_motion_errors
 from host_tools.sequences.motions import ATTITUDES, MOTIONS, check_chain, parse_sequence
+from host_tools.sequences.verdict import largest_term, parse_requirement, residual_scaled
 
 
 def _brute_force(length, start="A"):
@@ -186,9 +186,9 @@ def test_cli_top_lists(capsys):
     (["--length", "0"], "--length 0 is out of range: supported are even lengths 2 to 18"),
     (["--length", "20"], "--length 20 is out of range"),
     (["--length", "8", "--start", "Q"], "start attitude 'Q'"),
-    (["--length", "8", "--rate", "-3"], "--rate must be a positive number"),
-    (["--length", "8", "--dwell", "0"], "--dwell must be a positive number"),
-    (["--length", "8", "--top", "0"], "--top must be at least 1"),
+    (["--length", "8", "--rate", "-3"], "argument --rate: must be a finite number >= 1"),
+    (["--length", "8", "--dwell", "0"], "argument --dwell: must be a finite number > 0"),
+    (["--length", "8", "--top", "0"], "argument --top: must be an integer >= 1"),
     (["--length", "12", "--with-dwells"], "--length 12 is out of range: supported are even lengths 2 to 10"),
 ])
 def test_cli_bad_input(capsys, argv, message):

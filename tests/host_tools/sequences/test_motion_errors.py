@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad_vec
 
 from host_tools.earth import dcm_body_to_nav
 from host_tools.sequences.motion_errors import (
@@ -146,4 +145,4 @@ def test_cli_bad_rate(capsys):
 
     assert main(["motions", "--rate", "-5"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--rate must be a positive number" in err
+    assert err.count("\n") == 1 and "argument --rate: must be a finite number >= 1 and <= 100" in err

@@ -33,7 +33,7 @@ def brute_force_paths_per_s(length: int = 10) -> float:
         at = _END[code]
     found = int(np.sum((at == 0) & ~keys.any(axis=1)))
     elapsed = time.perf_counter() - t0
-    assert found == design(length, metrics=False).count   # the peer is a real search
+    assert found == design(length, metrics=False).attitude_cancelled   # the peer is a real search
     return 4 ** length / elapsed
 
 
@@ -50,7 +50,8 @@ def main() -> None:
     space = 4 ** args.length
     rate = brute_force_paths_per_s()
     print(f"design --length {args.length} (W 10 deg/s, dwell 10 s): search space 4^{args.length} = {space:,} paths")
-    print(f"  optimal sequences found: {result.count:,} (dwell-balanced {int(result.dwell_balanced.sum()):,})")
+    print(f"  optimal sequences found: {result.count:,} (attitude error cancelled: {result.attitude_cancelled:,}; "
+          "the others also need equal dwells)")
     print(f"  search + velocity/position/winding metrics of all: {t_search:.2f} s; with both rankings: {t_total:.2f} s")
     print(f"  peak RSS: {peak_gb:.2f} GB (target < 4 GB); target time < 60 s")
     print(f"  best velocity {result.dv_norm_mps[by_velocity[0]] * 1e3:.4g} mm/s: {result.sequence_text(by_velocity[0])}")

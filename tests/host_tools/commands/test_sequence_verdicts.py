@@ -241,19 +241,13 @@ def test_motions_tables(capsys):
     assert sum(line[:4] in ("bias", "SF  ", "MA  ") for line in lines) == 3
 
 
+# The --require, --compare and name attacks are in tests/hostile/test_sequence_inputs.py.
 @pytest.mark.parametrize("argv, message", [
     (["validate", OPT8, "--require", "speed=3"], "unknown key 'speed'"),
-    (["validate", OPT8, "--require", "velocity=-1"], "the limit must be a positive number"),
     (["validate", OPT8, "--require", "position=0"], "the limit must be a positive number"),
     (["validate", OPT8, "--require", "velocity:q_x=1"], "unknown term 'q_x'"),
-    (["validate", OPT8, "--require", "velocity"], "expected KEY=LIMIT"),
-    (["validate", OPT8, "--require", "velocity=fast"], "is not a number"),
-    (["validate", OPT8, "--require", "velocity=1", "--require", "velocity=2"], "given twice"),
-    (["design", "--length", "8", "--require", "position:zz=1"], "unknown term 'zz'"),
     (["validate", "OPT9"], "unknown sequence 'OPT9'"),
     (["validate"], "give the sequence"),
-    (["validate", OPT8, "--compare", "OPT16"], "not both"),
-    (["validate", "--compare", "OPT8", "Az+ Qz+"], "unknown motion 'Qz+'"),
     (["validate", "--compare", "OPT8", "--plot", "x.png"], "apply to one sequence"),
     (["validate", "Az+ Qz+"], "unknown motion 'Qz+' at position 2"),
     (["validate", "Az+ Dx+"], "not closed: ends at C, started at A"),

@@ -50,8 +50,7 @@ def main() -> None:
     space = 4 ** args.length
     rate = brute_force_paths_per_s()
     print(f"design --length {args.length} (W 10 deg/s, dwell 10 s): search space 4^{args.length} = {space:,} paths")
-    print(f"  optimal sequences found: {result.count:,} (attitude error cancelled: {result.attitude_cancelled:,}; "
-          "the others also need equal dwells)")
+    print(f"  optimal sequences found: {result.count:,} (of {result.attitude_cancelled:,} that cancel the attitude error)")
     print(f"  search + velocity/position/winding metrics of all: {t_search:.2f} s; with both rankings: {t_total:.2f} s")
     print(f"  peak RSS: {peak_gb:.2f} GB (target < 4 GB); target time < 60 s")
     print(f"  best velocity {result.dv_norm_mps[by_velocity[0]] * 1e3:.4g} mm/s: {result.sequence_text(by_velocity[0])}")

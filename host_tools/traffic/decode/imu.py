@@ -59,16 +59,24 @@ class ImuAssembler:
             n = int(np.searchsorted(table["full"], bound, side="right"))
             ready[name] = {k: v[:n] for k, v in table.items()}
             self.pending[name] = {k: v[n:] for k, v in table.items()} if n < len(table["full"]) else {}
-        counters = [ready[n]["full"] for n in self.names]
+        counters = [ready[n]["full"] for n in self.names]   # each strictly increasing
         complete = counters[0]
-        for c in counters[1:]:
-            complete = np.intersect1d(complete, c, assume_unique=True)
-        seen = np.unique(np.concatenate(counters))
-        self.partial.append(np.setdiff1d(seen, complete, assume_unique=True))
+        if all(np.array_equal(c, complete) for c in counters[1:]):   # every frame of every sample here
+            self.partial.append(complete[:0])
+            rows = ready
+        else:
+            for c in counters[1:]:
+                complete = np.intersect1d(complete, c, assume_unique=True)
+            seen = np.unique(np.concatenate(counters))
+            self.partial.append(np.setdiff1d(seen, complete, assume_unique=True))
+            if complete.size == 0:
+                return None
+            rows = {}
+            for n in self.names:
+                at = np.searchsorted(ready[n]["full"], complete)
+                rows[n] = {k: v[at] for k, v in ready[n].items()}
         if complete.size == 0:
             return None
-        rows = {n: {k: v[np.searchsorted(ready[n]["full"], complete)] for k, v in ready[n].items()}
-                for n in self.names}
         return self._columns(complete, rows)
 
     def _columns(self, counter: np.ndarray, rows: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

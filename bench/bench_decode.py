@@ -298,6 +298,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="smaller sizes, for iterating")
     parser.add_argument("--memory-only", action="store_true", help="only the long-log table")
+    parser.add_argument("--no-long", action="store_true", help="everything but the long-log table")
     parser.add_argument("--hours", type=float, nargs="+", metavar="H",
                         help="log lengths of the long-log table (default 0.1667 24; --quick 1)")
     args = parser.parse_args()
@@ -309,7 +310,8 @@ def main() -> None:
             logs = readers(minutes, Path(tmp))
             processes(logs, Path(tmp), repeats)
             check_fast_writer(Path(tmp), 1)
-        peak_memory(hours, Path(tmp))
+        if not args.no_long:
+            peak_memory(hours, Path(tmp))
 
 
 if __name__ == "__main__":

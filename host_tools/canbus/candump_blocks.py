@@ -48,6 +48,16 @@ _HEX[np.frombuffer(b"0123456789", np.uint8)] = np.arange(10)
 _HEX[np.frombuffer(b"ABCDEF", np.uint8)] = np.arange(10, 16)
 _HEX[np.frombuffer(b"abcdef", np.uint8)] = np.arange(10, 16)
 _POW10 = 10.0 ** np.arange(23)       # exact powers of ten (up to 1e22)
+# two ASCII characters read as one little-endian uint16 -> their value (hex: 0..255, decimal:
+# 0..99), or _BAD when either is not a digit
+_BAD = 0xFFFF
+_first, _second = np.arange(65536) & 0xFF, np.arange(65536) >> 8
+_HEX2 = np.where((_HEX[_first] < 16) & (_HEX[_second] < 16),
+                 _HEX[_first].astype(np.uint16) * 16 + _HEX[_second], _BAD).astype(np.uint16)
+_DEC = (np.arange(256) - ord("0")).astype(np.int64)
+_DEC2 = np.where((_DEC[_first] >= 0) & (_DEC[_first] <= 9) & (_DEC[_second] >= 0) & (_DEC[_second] <= 9),
+                 _DEC[_first] * 10 + _DEC[_second], _BAD).astype(np.uint16)
+del _first, _second
 _SPACE, _HASH, _OPEN, _CLOSE, _DOT, _NL = (ord(c) for c in " #().\n")
 
 
@@ -67,45 +77,53 @@ class CandumpBlocks:
         self.last_time_s: float | None = None
 
     def __iter__(self) -> Iterator[FrameBlock]:
-        carry = b""
-        offset = 0          # file offset of carry[0]
+        # one buffer for the whole file, reused (a fresh 8 MiB array per block costs more than
+        # parsing it): the carried part of a line, the block read after it, PAD zero bytes
+        buf = bytearray(self.block_bytes + PAD)
+        have = 0            # bytes carried at the start of buf
+        offset = 0          # file offset of buf[0]
         with self.path.open("rb") as f:
             while True:
-                chunk = f.read(self.block_bytes)
-                if not chunk:
+                if have + self.block_bytes + PAD > len(buf):   # a line longer than a block
+                    buf.extend(bytes(len(buf)))
+                n = f.readinto(memoryview(buf)[have: have + self.block_bytes])
+                if not n:
                     if self.follow and self.follow.wait():
                         continue
                     break
                 if self.follow:
                     self.follow.grew()
-                data = carry + chunk
-                cut = data.rfind(b"\n") + 1
-                carry = data[cut:]
+                total = have + n
+                buf[total: total + PAD] = bytes(PAD)
+                cut = buf.rfind(b"\n", 0, total) + 1
                 if cut:
-                    block = self._lines(data[:cut], offset)
-                    offset += cut
+                    block = self._lines(buf, cut, offset)
                     if len(block):
                         self.frames += len(block)
                         self.last_time_s = float(block.timestamp_s[-1])
                         yield block
-        if carry:
+                buf[: total - cut] = buf[cut: total]
+                have, offset = total - cut, offset + cut
+        if have:
             raise LogReadError(self.frames, self.last_time_s,
                                "last line cut short (recorder killed or file truncated)")
 
-    def _lines(self, text: bytes, offset: int) -> FrameBlock:
-        """The frames of ``text`` (whole lines, each ending in a newline), in order."""
-        arr = np.frombuffer(text, np.uint8)
+    def _lines(self, buf: bytearray, size: int, offset: int) -> FrameBlock:
+        """The frames of ``buf[:size]`` (whole lines, each ending in a newline; PAD zero bytes
+        follow), in order."""
+        padded = np.frombuffer(buf, np.uint8, count=size + PAD)
+        arr = padded[:size]
         odd = np.flatnonzero(np.subtract(arr, 0x20, dtype=np.uint8) > 0x5E)   # outside ' '..'~', newlines too
         ends = odd[arr[odd] == _NL]
         starts = np.concatenate([[0], ends[:-1] + 1])
         clean = np.searchsorted(odd, ends) - np.searchsorted(odd, starts) == 0
-        parsed, ok = _parse(arr, starts, ends, clean)
+        parsed, ok = _parse(arr, padded, starts, ends, clean)
         odd = np.flatnonzero(~ok & (ends > starts))
         if odd.size == 0:
             return parsed
         pieces, order = [parsed], [np.flatnonzero(ok)]
         for i in odd.tolist():
-            messages = self._python_can(text[starts[i]: ends[i] + 1], offset + int(starts[i]))
+            messages = self._python_can(bytes(buf[starts[i]: ends[i] + 1]), offset + int(starts[i]))
             if messages:
                 pieces.append(FrameBlock.from_messages(messages))
                 order.append(np.full(len(messages), i))
@@ -125,9 +143,10 @@ class CandumpBlocks:
             return []
 
 
-def _parse(arr: np.ndarray, starts: np.ndarray, ends: np.ndarray, ok: np.ndarray) -> tuple[FrameBlock, np.ndarray]:
+def _parse(arr: np.ndarray, padded: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+           ok: np.ndarray) -> tuple[FrameBlock, np.ndarray]:
     """The lines of the usual shape among those marked ``ok`` (printable ASCII), parsed:
-    (their frames, bool mask of the lines parsed).
+    (their frames, bool mask of the lines parsed); ``padded``: ``arr`` and PAD bytes after it.
 
     Lines are grouped by their layout (length, where the spaces and the '#' are, FD,
     remote): within a group every field is at one column, so each is read for the whole
@@ -135,25 +154,25 @@ def _parse(arr: np.ndarray, starts: np.ndarray, ends: np.ndarray, ok: np.ndarray
     """
     n_lines = starts.size
     spaces = np.flatnonzero(arr == _SPACE)
-    hashes = np.flatnonzero(arr == _HASH)
-    if spaces.size == 0 or hashes.size == 0:
+    if spaces.size == 0:
         return FrameBlock.empty(), np.zeros(n_lines, bool)
     first_space = np.searchsorted(spaces, starts)
     count = np.searchsorted(spaces, ends) - first_space
     first_space = np.minimum(first_space, spaces.size - 3 if spaces.size >= 3 else 0)
     p1, p2 = spaces[first_space], spaces[np.minimum(first_space + 1, spaces.size - 1)]
     p3 = np.where(count == 3, spaces[np.minimum(first_space + 2, spaces.size - 1)], ends)
-    h = hashes[np.minimum(np.searchsorted(hashes, p2), hashes.size - 1)]
+    # the first '#' ends the ID: 3 or 8 characters (checked to be hex digits by _parse_group)
+    h = np.where(padded[p2 + 4] == _HASH, p2 + 4, np.where(padded[p2 + 9] == _HASH, p2 + 9, p3))
     id_len = h - p2 - 1
     ok &= (((count == 2) | (count == 3)) & (p1 > starts) & (p2 > p1 + 1) & (p3 > p2 + 1) & (h < p3)
            & ((id_len == 3) | (id_len == 8)) & (ends - starts < 256) & ((count == 2) | (ends == p3 + 2)))
-    is_fd = arr[np.minimum(h + 1, arr.size - 1)] == _HASH
+    is_fd = padded[h + 1] == _HASH
     data_start = np.where(is_fd, h + 3, h + 1)
     ok &= ~is_fd | (data_start <= p3)
-    remote = (data_start < p3) & np.isin(arr[np.minimum(data_start, arr.size - 1)], np.frombuffer(b"Rr", np.uint8))
+    first_data = padded[data_start]
+    remote = (data_start < p3) & ((first_data == ord("R")) | (first_data == ord("r")))
     key = (((ends - starts) << 34) | ((p1 - starts) << 26) | ((p2 - starts) << 18) | ((h - starts) << 10)
            | ((p3 - starts) << 2) | (is_fd << 1) | remote)
-    padded = np.concatenate([arr, np.zeros(PAD, np.uint8)])
     fields = [np.zeros(n_lines, np.float64), np.zeros(n_lines, np.uint32), np.zeros(n_lines, np.uint8),
               np.zeros(n_lines, np.int64), np.zeros(n_lines, np.int64)]
     n_bytes = np.where(ok & ~remote, (p3 - data_start) // 2, 0)
@@ -180,12 +199,24 @@ def _parse(arr: np.ndarray, starts: np.ndarray, ends: np.ndarray, ok: np.ndarray
                       payload[keep, : int(length.max()) if keep.size else 0]), ok
 
 
-def _decimal(digits: np.ndarray) -> np.ndarray:
-    """The integers written by rows of ASCII digits (at most 15 of them)."""
-    if digits.shape[1] == 0:
-        return np.zeros(len(digits), np.int64)
-    weights = 10.0 ** np.arange(digits.shape[1] - 1, -1, -1)
-    return (digits @ weights - 48.0 * weights.sum()).astype(np.int64)   # exact: every sum is below 2**53
+def _pairs(chars: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Rows of an even number of ASCII characters, two at a time through ``table``: (n, k/2) uint16."""
+    return table[np.ascontiguousarray(chars).view("<u2")] if chars.shape[1] else np.zeros((len(chars), 0), np.uint16)
+
+
+def _decimal(digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the integers written by rows of ASCII digits, bool mask of the rows that are all digits)."""
+    value = np.zeros(len(digits), np.int64)
+    valid = np.ones(len(digits), bool)
+    if digits.shape[1] % 2:
+        value = _DEC[digits[:, 0]]
+        valid = (value >= 0) & (value <= 9)
+        digits = digits[:, 1:]
+    pairs = _pairs(digits, _DEC2)
+    valid &= (pairs != _BAD).all(axis=1)
+    for column in pairs.T:
+        value = value * 100 + column
+    return value, valid
 
 
 def _parse_group(padded, starts, length, a1, a2, ah, a3, is_fd, remote):
@@ -198,23 +229,27 @@ def _parse_group(padded, starts, length, a1, a2, ah, a3, is_fd, remote):
     good = (rows[:, 0] == _OPEN) & (rows[:, a1 - 1] == _CLOSE)
     # timestamp: digits, at most one dot (at the first line's column)
     stamp = rows[:, 1: a1 - 1]
-    digit = (stamp - np.uint8(ord("0"))) < 10
     dots = np.flatnonzero(stamp[0] == _DOT)
     dot = int(dots[0]) if dots.size else None
+    whole, fraction = (stamp, stamp[:, :0]) if dot is None else (stamp[:, :dot], stamp[:, dot + 1:])
     if dot is not None:
         good &= stamp[:, dot] == _DOT
-        digit[:, dot] = True
-    good &= digit.all(axis=1)
-    whole, fraction = (stamp, stamp[:, :0]) if dot is None else (stamp[:, :dot], stamp[:, dot + 1:])
     if not 1 <= whole.shape[1] + fraction.shape[1] <= MAX_DIGITS:
         good[:] = False
         whole, fraction = whole[:, :1], fraction[:, :0]
-    value = _decimal(whole) * 10 ** fraction.shape[1] + _decimal(fraction)
-    timestamp = value.astype(np.float64) / _POW10[fraction.shape[1]]
+    (whole_value, whole_ok), (fraction_value, fraction_ok) = _decimal(whole), _decimal(fraction)
+    good &= whole_ok & fraction_ok
+    timestamp = (whole_value * 10 ** fraction.shape[1] + fraction_value).astype(np.float64) / _POW10[fraction.shape[1]]
     # ID: 3 or 8 hex digits
-    id_digits = _HEX[rows[:, a2 + 1: ah]]
-    good &= (id_digits < 16).all(axis=1)
-    can_id = (id_digits.astype(np.int64) << (4 * np.arange(ah - a2 - 2, -1, -1))).sum(axis=1)
+    if ah - a2 - 1 == 3:
+        high = _HEX[rows[:, a2 + 1]].astype(np.int64)
+        low = _pairs(rows[:, a2 + 2: ah], _HEX2)[:, 0].astype(np.int64)
+        good &= (high < 16) & (low != _BAD)
+        can_id = high << 8 | low
+    else:
+        pairs = _pairs(rows[:, a2 + 1: ah], _HEX2).astype(np.int64)
+        good &= (pairs != _BAD).all(axis=1)
+        can_id = pairs[:, 0] << 24 | pairs[:, 1] << 16 | pairs[:, 2] << 8 | pairs[:, 3]
     extended = ah - a2 - 1 == 8
     error = extended & ((can_id & CAN_ERR_FLAG) != 0) & ((can_id & CAN_ERR_BUSERROR) != 0)
     flags = np.full(len(rows), (EXTENDED if extended else 0), np.uint8)
@@ -230,9 +265,13 @@ def _parse_group(padded, starts, length, a1, a2, ah, a3, is_fd, remote):
         flags |= REMOTE
         data = np.zeros((len(rows), 0), np.uint8)
     else:
-        chars = _HEX[rows[:, first: a3]]
-        good &= ((a3 - first) % 2 == 0) & (a3 - first <= MAX_DATA_CHARS) & (chars < 16).all(axis=1)
-        data = (chars[:, 0::2] << 4) | chars[:, 1::2] if (a3 - first) % 2 == 0 else chars[:, :0]
+        if (a3 - first) % 2 or a3 - first > MAX_DATA_CHARS:
+            good[:] = False
+            data = np.zeros((len(rows), 0), np.uint8)
+        else:
+            pairs = _pairs(rows[:, first: a3], _HEX2)
+            good &= (pairs != _BAD).all(axis=1)
+            data = pairs.astype(np.uint8)
         dlc = np.full(len(rows), data.shape[1], np.int64)
     if a3 < length:   # the direction letter
         letter = rows[:, a3 + 1]

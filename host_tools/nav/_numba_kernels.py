@@ -68,7 +68,7 @@ def strapdown_chunk(dtheta, dvel, emit, dt, C, v, pos, prev, out_C, out_v, out_p
       v_k    = v_{k-1} + dv^n + (g^n - (2 omega_ie^n + omega_en^n) x v_{k-1}) dt
       C_k    = R(-zeta) C_{k-1} R(alpha)
       lat, lon from the mean velocity (trapezoid).
-    The vertical channel is held (static base, no aiding): v_U = 0 and the height stays,
+    The vertical channel is held (no aiding): v_U = 0 and the height stays,
     so the WGS-84 gravity g^n = (0, 0, -g), exactly vertical in ENU, drops out of the
     horizontal channels; it is used where the error models need f^n (``earth.py``).
     Returns the number of emitted samples.

@@ -137,7 +137,7 @@ class Strapdown:
 
     model = "strapdown"
     notes = ("initialised at the true attitude (perfect alignment), true position and velocity",
-             "vertical channel held (static base, no aiding): v_U = 0, height constant")
+             "vertical channel held (no aiding): v_U = 0, height constant")
 
     def __init__(self, first: ImuChunk, rate_hz: float, output_every: int, truth: Truth,
                  alignment=None):

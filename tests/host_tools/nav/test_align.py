@@ -9,11 +9,13 @@ theoretical floor of a fixed IMU (alignment-notes.md) is the expected answer.
 from __future__ import annotations
 
 import json
+import tomllib
 
 import numpy as np
 import pytest
 
 from firmware_sim.config import config_from_dict
+from firmware_sim.vehicle import VehicleMotion
 from host_tools.cli import main
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import align, attitude_errors, floor_errors
@@ -144,3 +146,27 @@ def test_bad_alignment_input_is_one_line_exit_2(tmp_path, capsys, fixed, argv, m
     err = capsys.readouterr().err
     assert status == 2
     assert message in err and err.count("\n") == 1
+
+
+def test_on_a_swaying_moored_base_rotation_still_beats_the_fixed_heading(dbc_path):
+    """config/ship.toml's moored start (roll 5, pitch 2, yaw 1 deg, heave 0.5 m): the analytic
+    alignment works in the inertial frame, the Kalman filter on top; biases only."""
+    ship = (dbc_path.parent.parent / "config" / "ship.toml").read_text()
+    tables = dict(TABLES, site={}, vehicle=tomllib.loads(ship)["vehicle"])
+    cfg = config_from_dict(tables)
+    errors = host_errors(cfg)
+    rows = VehicleMotion(cfg.vehicle, cfg.site).truth(np.arange(0.0, 620.0))
+    truth = Truth(rows["time_s"], np.radians(rows["latitude_deg"]), np.radians(rows["longitude_deg"]),
+                  rows["height_m"], rows["velocity_enu_mps"],
+                  np.stack([rows["heading_deg"], rows["pitch_deg"], rows["roll_deg"]], -1))
+    heading = {}
+    for name, sequence in (("fixed", None), ("OPT16", OPT16)):
+        stream = stream_from_arrays(decoded_arrays(simulated_chunks(cfg, sequence, 610.0, seed=1), RATE_HZ))
+        result = align(stream, WINDOW_S, "kalman", errors.site.latitude_rad, errors=errors)
+        assert "swaying base" in result.notes[0]
+        err = attitude_errors(result, truth)
+        heading[name] = err["heading"]
+        assert abs(err["roll"]) < 1.0 and abs(err["pitch"]) < 1.0        # the sway itself is tracked
+    print(f"\nmoored, swaying: Kalman heading error fixed {heading['fixed']:.2f}, OPT16 {heading['OPT16']:.2f} arcsec")
+    assert abs(heading["fixed"]) > 100.0
+    assert abs(heading["OPT16"]) < 0.1 * abs(heading["fixed"])

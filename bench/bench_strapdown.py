@@ -26,7 +26,8 @@ sys.path.insert(0, str(REPO))
 
 from firmware_sim.config import load_config  # noqa: E402
 from host_tools.nav.inputs import ImuChunk  # noqa: E402
-from host_tools.nav.strapdown import Truth, run_strapdown  # noqa: E402
+from host_tools.nav.navigate import run_strapdown  # noqa: E402
+from host_tools.nav.strapdown import Truth  # noqa: E402
 from tests.helpers.imu_source import OPT16, host_errors, simulated_chunks  # noqa: E402
 from tests.helpers.pyins_reference import pyins_errors, pyins_inputs, pyins_navigate  # noqa: E402
 

@@ -20,8 +20,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
@@ -33,11 +31,6 @@ from tests.helpers.imu_source import OPT16, host_errors, simulated_chunks  # noq
 
 SEQUENCES = {"OPT16": OPT16, "OPT8": "Az+ Dz+ Ax+ Bz- Cx+ Dx+ Cz- Bx+", "FLIP_Z": "Az+ Dz-"}
 MARKS_H = (1, 8, 24, 72)
-
-
-def _at(result, hours: float) -> float:
-    i = int(np.searchsorted(result.time_s, hours * 3600.0 - 1e-6))
-    return float(result.horizontal_m[i]) if i < len(result.time_s) else float("nan")
 
 
 def main() -> int:
@@ -70,7 +63,7 @@ def main() -> int:
                            truth=Truth.static(errors.site), errors=errors, output_interval_s=10.0,
                            total_samples=int(args.hours * 3600 * rate))
         for result in outcome:
-            rows.append((label, result.model, [_at(result, h) for h in marks], result.horizontal_m.max()))
+            rows.append((label, result.model, [result.horizontal_error_at_m(h) for h in marks], result.horizontal_m.max()))
         outcome[0].model = label
         results.append(outcome[0])
         print(f"# {label}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)

@@ -35,18 +35,10 @@ ALLOWED = {
     "firmware_sim": set(),
 }
 
-# Imports that break the rules today, each to be removed by the issue 10 work; the test
-# fails on any other violation, and on an entry here that no longer occurs (the list
-# can only shrink).
-KNOWN_VIOLATIONS: set[tuple[str, str]] = {
-    ("host_tools.nav.inputs", "host_tools.contract.dbc"),
-    ("host_tools.nav.inputs", "host_tools.traffic.decode.decoder"),
-}
-KNOWN_CYCLES: set[frozenset[str]] = {
-    frozenset({"host_tools.nav.linear", "host_tools.nav.navigate"}),
-    frozenset({"host_tools.nav.simplified", "host_tools.nav.navigate"}),
-    frozenset({"host_tools.nav.strapdown", "host_tools.nav.navigate"}),
-}
+# Known exceptions to the rules: none (issue 10 removed the last ones). The test fails on
+# any violation or cycle not listed, and on a listed one that no longer occurs.
+KNOWN_VIOLATIONS: set[tuple[str, str]] = set()
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 
 def module_name(path: Path) -> str:

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
+from host_tools.emulation.cases import Case, run_cases
 from host_tools.emulation.seam import load_emulator_config
 from host_tools.exceptions import UsageError
+from host_tools.nav.report import nmi_and_metres
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "compare"
@@ -76,7 +75,7 @@ def run(args) -> int:
     rows = [{
         "run": r.case.label,
         "executed": r.executed_period() or "-",
-        "horizontal_error_m": {f"{h:g}h": error_at(r.nav, h) for h in marks},
+        "horizontal_error_m": {f"{h:g}h": r.nav.horizontal_error_at_m(h) for h in marks},
         "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
         "imu_gaps": r.imu_gaps,
         "frames": r.frames,
@@ -98,17 +97,14 @@ def run(args) -> int:
 
 def table_lines(rows: list[dict], marks: list[float], duration_s: float, args) -> list[str]:
     """The Markdown table: horizontal position error in nmi (m) per run and mark."""
-    def cell(m: float) -> str:
-        return "-" if math.isnan(m) else f"{m / NMI_M:.3f} nmi ({m:,.0f} m)"
-
     lines = [f"horizontal position error, strapdown, {args.errors}, {format_duration(duration_s)}, "
              f"{'CAN FD' if args.fd else 'classic CAN'}, seed {args.seed}", ""]
     header = ["run"] + [f"{h:g} h" for h in marks] + ["max", "IMU gaps"]
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "---|" * len(header))
     for row in rows:
-        cells = [row["run"]] + [cell(v) for v in row["horizontal_error_m"].values()]
-        cells += [cell(row["max_horizontal_error_m"]), str(row["imu_gaps"])]
+        cells = [row["run"]] + [nmi_and_metres(v) for v in row["horizontal_error_m"].values()]
+        cells += [nmi_and_metres(row["max_horizontal_error_m"]), str(row["imu_gaps"])]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     for row in rows:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -19,10 +18,10 @@ import numpy as np
 
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
+from host_tools.emulation.cases import Case, run_cases
 from host_tools.emulation.seam import load_emulator_config
 from host_tools.exceptions import UsageError
+from host_tools.nav.report import metres_and_nmi as _m
 from host_tools.sequences.conditions import validate_text
 from host_tools.sequences.motions import resolve_sequence
 
@@ -105,9 +104,9 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
             "label": r.case.label,
             "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
             "final_horizontal_error_m": float(r.nav.horizontal_m[-1]),
-            "horizontal_error_at_1h_m": error_at(r.nav, 1.0),
-            "max_tilt_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, :2]).max()) * 3600),
-            "max_heading_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, 2]).max()) * 3600),
+            "horizontal_error_at_1h_m": r.nav.horizontal_error_at_m(1.0),
+            "max_tilt_error_arcsec": r.nav.max_tilt_error_arcsec(),
+            "max_heading_error_arcsec": r.nav.max_heading_error_arcsec(),
             "imu_gaps": r.imu_gaps, "frames": r.frames, "wall_s": r.wall_s,
             "notes": r.nav.notes,
         }
@@ -148,10 +147,6 @@ def _figures(out: Path, rins, sins) -> list[Path]:
     save_figure(horizontal_error_figure([sins.nav, rins.nav],
                                         "Horizontal position error (strapdown), SINS vs RINS"), paths[2])
     return paths
-
-
-def _m(value: float) -> str:
-    return "-" if math.isnan(value) else f"{value:,.1f} m ({value / NMI_M:.3f} nmi)"
 
 
 def _markdown(s: dict) -> str:

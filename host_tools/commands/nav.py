@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav import MODELS
-from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, load_stream
+from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, ImuStream, load_stream, stream_from_arrays
 from host_tools.nav.navigate import navigate
 from host_tools.nav.report import check_output_path, summary_text, write_results
 from host_tools.nav.strapdown import Truth, load_truth
@@ -52,6 +54,17 @@ examples:
 """
 
 
+def read_input(path: str) -> ImuStream:
+    """The decoded IMU stream of INPUT: a ``rins-host decode`` npz is read; any other file is
+    a CAN log, decoded first (in memory). The one place that decides."""
+    db = load_database()
+    host_dbc_version = dbc_version_text(db)
+    if path.endswith(".npz") or not Path(path).is_file():
+        return load_stream(path, host_dbc_version=host_dbc_version)
+    from host_tools.traffic.decode.decoder import decode_to_arrays
+    return stream_from_arrays(decode_to_arrays(path, db), path, host_dbc_version=host_dbc_version)
+
+
 def _models(text: str) -> list[str]:
     names = list(MODELS) if text.strip() == "all" else [m.strip() for m in text.split(",") if m.strip()]
     bad = [m for m in names if m not in MODELS]
@@ -76,7 +89,7 @@ def run(args) -> int:
             raise UsageError(f"--lat {args.lat}: must be > -90 and < 90")
         errors = dataclasses.replace(errors, site=dataclasses.replace(errors.site, latitude_rad=math.radians(args.lat)))
     truth = load_truth(args.truth) if args.truth else Truth.static(errors.site)
-    stream = load_stream(args.input)
+    stream = read_input(args.input)
     results = navigate(stream.slices(), stream.rate_hz, models, truth=truth, errors=errors,
                        output_interval_s=args.interval, max_gap_samples=args.max_gap,
                        gap_reasons=stream.gap_reasons, total_samples=len(stream))

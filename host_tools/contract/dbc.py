@@ -22,6 +22,11 @@ def dbc_version(db) -> tuple[int, int]:
     return major, minor
 
 
+def dbc_version_text(db) -> str:
+    """"major.minor" of the DBC (what a decoded file's ``dbc_version`` must equal)."""
+    return "{}.{}".format(*dbc_version(db))
+
+
 def load_user_database(path: str | Path) -> cantools.database.can.Database:
     """``load_database`` for a path from the command line: a missing or unusable file is
     a ``UsageError`` with one line naming it."""

@@ -16,7 +16,6 @@ here), each reporting its progress in device seconds through a queue.
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import queue
 import statistics
@@ -27,11 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
-import numpy as np
 from tqdm import tqdm
 
 from host_tools.canbus.logs import LogRecorder
-from host_tools.contract.dbc import load_database
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.device.link import DeviceLink
 from host_tools.device.session import DeviceSession
 from host_tools.emulation.seam import load_emulator_config, running_emulator, unique_virtual_channel
@@ -39,7 +37,8 @@ from host_tools.error_config import load_error_config
 from host_tools.exceptions import CommandError
 from host_tools.nav import NavErrors
 from host_tools.nav.inputs import load_stream
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_strapdown
+from host_tools.nav.strapdown import Truth
 from host_tools.sequences.motions import resolve_sequence
 from host_tools.traffic.decode.decoder import decode_log
 
@@ -167,7 +166,7 @@ def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: flo
                 if s.start_s is not None and s.end_s is not None]
     dwells = [s.duration_s for s in timeline.dwells() if s.duration_s is not None]
     summary = decode_log(log_path, decoded_path, db)
-    stream = load_stream(decoded_path)
+    stream = load_stream(decoded_path, host_dbc_version=dbc_version_text(db))
     nav = run_strapdown(stream.slices(), stream.rate_hz, Truth.static(errors.site),
                         output_interval_s=NAV_OUTPUT_INTERVAL_S, gap_reasons=stream.gap_reasons,
                         total_samples=len(stream), progress=False)
@@ -216,10 +215,3 @@ def run_cases(cases: list[Case], out_dir: Path, config_path: str | None, duratio
         bar.refresh()
     manager.shutdown()
     return results
-
-
-def error_at(result: NavErrors, hours: float) -> float:
-    """Horizontal position error at ``hours`` (the output sample at or after it), m; nan if the
-    run is shorter."""
-    i = int(np.searchsorted(result.time_s, hours * 3600.0 - 1e-6))
-    return float(result.horizontal_m[i]) if i < len(result.time_s) else math.nan

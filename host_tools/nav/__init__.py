@@ -11,10 +11,16 @@ All three return :class:`NavErrors` on the same time grid (the decimated output
 samples), so they can be compared sample by sample. Conventions: ENU navigation frame,
 body right-forward-up, attitude error phi by C_hat = (I - [phi x]) C, errors = computed
 minus true.
+
+Reads decoded data only (``inputs``: a decoded npz or arrays; the command decodes a raw
+log first) and never the DBC. May import the base modules only; the models (``linear``,
+``simplified``, ``strapdown``) never import their driver ``navigate``, and the system
+matrices (``error_dynamics``) need no numba.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +56,20 @@ class NavErrors:
         """Heading error, deg: +phi_U (a computed frame turned by -phi about up reads a larger
         clockwise heading)."""
         return np.degrees(self.phi_rad[:, 2])
+
+    def horizontal_error_at_m(self, hours: float) -> float:
+        """Horizontal position error at ``hours`` (the output sample at or after it), m;
+        nan when the run is shorter."""
+        i = int(np.searchsorted(self.time_s, hours * 3600.0 - 1e-6))
+        return float(self.horizontal_m[i]) if i < len(self.time_s) else math.nan
+
+    def max_tilt_error_arcsec(self) -> float:
+        """Largest |phi_E| or |phi_N| over the run, arcsec."""
+        return float(np.degrees(np.abs(self.phi_rad[:, :2]).max()) * 3600)
+
+    def max_heading_error_arcsec(self) -> float:
+        """Largest |phi_U| over the run, arcsec."""
+        return float(np.degrees(np.abs(self.phi_rad[:, 2]).max()) * 3600)
 
     @staticmethod
     def concatenate(model: str, parts: list[tuple], notes: list[str], gaps: list) -> "NavErrors":

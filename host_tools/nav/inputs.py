@@ -1,8 +1,10 @@
 """The navigation's input: the decoded IMU stream (``docs/decoded-format.md``), checked.
 
-:func:`load_stream` reads a ``rins-host decode`` npz (or decodes a log first) and
-refuses, with one line, a file without IMU data, without encoder angles, from another
-DBC version, or holding a non-finite value (naming the key and the row).
+:func:`load_stream` reads a ``rins-host decode`` npz, :func:`stream_from_arrays` checks
+decoded arrays (the caller decodes a raw log first: navigation reads decoded data only,
+and never loads the DBC: the caller names the DBC version it speaks). Both refuse, with
+one line, data without IMU samples, without encoder angles, from another DBC version,
+or holding a non-finite value (naming the key and the row).
 :func:`contiguous_chunks` turns the stream into gap-free chunks by the gap rule below,
 so every model sees one sample per sample interval.
 
@@ -31,7 +33,6 @@ from typing import Iterator
 
 import numpy as np
 
-from host_tools.contract.dbc import dbc_version, load_database
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.nav.error_forcing import gimbal_rotation_p
 
@@ -155,11 +156,23 @@ def _as(values, dtype):
     return values.astype(dtype) if isinstance(values, FileColumn) else np.asarray(values, dtype=dtype)
 
 
-def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
+def stream_from_arrays(data, source: str = "<arrays>", *, host_dbc_version: str) -> ImuStream:
     """Check decoded arrays (a mapping with the keys of ``docs/decoded-format.md``) and wrap them.
 
-    Raises UsageError (one line) for: no IMU data, no encoder angles, a DBC version other
-    than this host's, a non-finite value (key and row named), counters not increasing.
+    Parameters
+    ----------
+    data : mapping
+        The decoded arrays (ndarray or :class:`FileColumn`).
+    source : str
+        Where they come from, for the messages.
+    host_dbc_version : str
+        "major.minor" of the DBC this host speaks; ``data["dbc_version"]`` must equal it.
+
+    Raises
+    ------
+    UsageError
+        One line: no IMU data, no encoder angles, a DBC version other than
+        ``host_dbc_version``, a non-finite value (key and row named), counters not increasing.
     """
     keys = set(data.keys())
     missing = [k for k in _REQUIRED_IMU_KEYS if k not in keys]
@@ -168,7 +181,7 @@ def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
                          + (f" (missing {', '.join(missing)})" if missing else " (0 samples)"))
     if any(k not in keys for k in _ENCODER_KEYS):
         raise UsageError(f"{source}: no encoder angles (gimbal_outer_deg/gimbal_inner_deg missing)")
-    ours = "{}.{}".format(*dbc_version(load_database()))
+    ours = host_dbc_version
     theirs = str(data["dbc_version"]) if "dbc_version" in keys else ""
     if theirs != ours:
         raise UsageError(f"{source}: decoded with DBC version {theirs or '(none)'!r}, "
@@ -194,17 +207,15 @@ def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
                      arrays["gimbal_outer_deg"], arrays["gimbal_inner_deg"], reasons, theirs, source)
 
 
-def load_stream(path: str | os.PathLike) -> ImuStream:
-    """Read a decoded npz, or decode a CAN log (any other suffix) through ``host_tools.traffic.decode.decoder``."""
+def load_stream(path: str | os.PathLike, *, host_dbc_version: str) -> ImuStream:
+    """Read a decoded npz (``rins-host decode``'s output) and check it (:func:`stream_from_arrays`)."""
     where = os.fspath(path)
     if not Path(where).is_file():
         raise UsageError(f"{where}: no such file")
-    if where.endswith(".npz"):
-        try:
-            return stream_from_arrays(npz_arrays(where), where)
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
-            raise UsageError(f"{where}: not a readable npz: {exc}") from None
-    return stream_from_arrays(_decode_log(where), where)
+    try:
+        return stream_from_arrays(npz_arrays(where), where, host_dbc_version=host_dbc_version)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise UsageError(f"{where}: not a readable npz: {exc}") from None
 
 
 class FileColumn:
@@ -272,12 +283,6 @@ def _file_column(raw, path: str, info: zipfile.ZipInfo) -> FileColumn | None:
     if dtype.hasobject or fortran or len(shape) == 0:
         return None
     return FileColumn(path, raw.tell(), dtype, shape)
-
-
-def _decode_log(path: str):
-    """Decode a CAN log in memory with the batch decoder (``host_tools.traffic.decode.decoder``)."""
-    from host_tools.traffic.decode.decoder import decode_to_arrays
-    return decode_to_arrays(path)
 
 
 class _Bridge:

@@ -27,38 +27,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from host_tools.earth import OMEGA_IE_RAD_S, normal_gravity, omega_ie_n, radii_of_curvature
-from host_tools.nav import NavErrors
+from host_tools.nav.error_dynamics import DV, N_STATES, PHI, POS, linear_system_matrix
 from host_tools.nav.error_forcing import ErrorForcing
 from host_tools.nav.inputs import output_mask, sample_time_s
-
-N_STATES = 8
-_PHI, _DV, _POS = slice(0, 3), slice(3, 6), slice(6, 8)
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """[v x], the cross-product matrix."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def linear_system_matrix(lat_rad: float, height_m: float = 0.0) -> np.ndarray:
-    """A of x_dot = A x + u for the full static-base model above (8 x 8)."""
-    r_n, r_e = radii_of_curvature(lat_rad, height_m)
-    g = float(normal_gravity(lat_rad, height_m))
-    s, c = np.sin(lat_rad), np.cos(lat_rad)
-    w_ie = omega_ie_n(lat_rad)
-    A = np.zeros((N_STATES, N_STATES))
-    A[_PHI, _PHI] = -skew(w_ie)
-    A[_PHI, 7] = OMEGA_IE_RAD_S * np.array([0.0, -s, c]) / r_n      # d(omega_ie) from dN
-    A[0, 4] = -1.0 / r_n                                             # d(omega_en) from dv
-    A[1, 3] = 1.0 / r_e
-    A[2, 3] = np.tan(lat_rad) / r_e
-    A[_DV, _PHI] = skew(np.array([0.0, 0.0, g]))                     # f^n x phi
-    A[_DV, _DV] = -2.0 * skew(w_ie)                                  # Coriolis
-    A[5, :] = 0.0                                                    # vertical channel held
-    A[:, 5] = 0.0
-    A[6, 3] = A[7, 4] = 1.0
-    return A
 
 
 class ErrorPropagator:
@@ -132,7 +103,7 @@ class ErrorModel:
         t_emit = sample_time_s(chunk.sample_counter[emit], self.rate_hz)
         x = self.propagator.step(sample_time_s(chunk.sample_counter, self.rate_hz) - 0.5 * self.dt,
                                  u, emit, t_emit)
-        return t_emit, x[:, _PHI], x[:, _DV], x[:, _POS]
+        return t_emit, x[:, PHI], x[:, DV], x[:, POS]
 
 
 def linear_model(first, rate_hz: float, output_every: int, errors) -> ErrorModel:
@@ -140,9 +111,3 @@ def linear_model(first, rate_hz: float, output_every: int, errors) -> ErrorModel
     A = linear_system_matrix(errors.site.latitude_rad, errors.site.height_m)
     return ErrorModel("linear", A, True, first, rate_hz, output_every, errors,
                       notes=["initial errors zero (perfect alignment)"])
-
-
-def run_linear(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
-    """The linear model alone on an iterable of ImuChunk (see ``navigate.navigate``)."""
-    from host_tools.nav.navigate import navigate
-    return navigate(chunks, rate_hz, ["linear"], errors=errors, **kwargs)[0]

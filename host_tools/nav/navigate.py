@@ -56,3 +56,18 @@ def navigate(chunks, rate_hz: float, models, *, truth=None, errors=None, output_
                 out.append(runner.step(chunk))
             bar.update(int(chunk.real.sum()))
     return [NavErrors.concatenate(r.model, out, list(r.notes), gaps) for r, out in zip(runners, parts)]
+
+
+def run_strapdown(chunks, rate_hz: float, truth, **kwargs) -> NavErrors:
+    """The strapdown model alone on an iterable of ImuChunk (see :func:`navigate`)."""
+    return navigate(chunks, rate_hz, ["strapdown"], truth=truth, **kwargs)[0]
+
+
+def run_linear(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
+    """The linear model alone on an iterable of ImuChunk (see :func:`navigate`)."""
+    return navigate(chunks, rate_hz, ["linear"], errors=errors, **kwargs)[0]
+
+
+def run_simplified(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
+    """The simplified model alone on an iterable of ImuChunk (see :func:`navigate`)."""
+    return navigate(chunks, rate_hz, ["simplified"], errors=errors, **kwargs)[0]

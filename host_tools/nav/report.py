@@ -13,6 +13,7 @@ earlier result):
 from __future__ import annotations
 
 import csv
+import math
 import os
 from pathlib import Path
 
@@ -24,6 +25,16 @@ from host_tools.nav import NavErrors
 
 _CSV_COLUMNS = ("time_s", "phi_e_rad", "phi_n_rad", "phi_u_rad", "dvel_e_mps", "dvel_n_mps",
                 "dvel_u_mps", "dpos_e_m", "dpos_n_m", "horizontal_m", "heading_error_deg")
+
+
+def metres_and_nmi(value_m: float) -> str:
+    """A distance as "1,234.5 m (0.667 nmi)"; "-" for nan (a mark the run did not reach)."""
+    return "-" if math.isnan(value_m) else f"{value_m:,.1f} m ({value_m / NMI_M:.3f} nmi)"
+
+
+def nmi_and_metres(value_m: float) -> str:
+    """A distance as "0.667 nmi (1,235 m)"; "-" for nan."""
+    return "-" if math.isnan(value_m) else f"{value_m / NMI_M:.3f} nmi ({value_m:,.0f} m)"
 
 
 def _model_lines(r: NavErrors) -> list[str]:

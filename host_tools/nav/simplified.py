@@ -12,20 +12,8 @@ result (the summary states it). The vertical channel is held as in the other mod
 
 from __future__ import annotations
 
-import numpy as np
-
-from host_tools.earth import normal_gravity
-from host_tools.nav import NavErrors
-from host_tools.nav.linear import N_STATES, ErrorModel, skew
-
-
-def simplified_system_matrix(lat_rad: float, height_m: float = 0.0) -> np.ndarray:
-    """A of the section-5 equations on the state (phi, dv, dE, dN): only f^n x phi and dp = dv."""
-    A = np.zeros((N_STATES, N_STATES))
-    A[3:6, 0:3] = skew(np.array([0.0, 0.0, float(normal_gravity(lat_rad, height_m))]))
-    A[5, :] = 0.0
-    A[6, 3] = A[7, 4] = 1.0
-    return A
+from host_tools.nav.error_dynamics import simplified_system_matrix
+from host_tools.nav.linear import ErrorModel
 
 
 def simplified_model(first, rate_hz: float, output_every: int, errors) -> ErrorModel:
@@ -34,9 +22,3 @@ def simplified_model(first, rate_hz: float, output_every: int, errors) -> ErrorM
     return ErrorModel("simplified", A, False, first, rate_hz, output_every, errors,
                       notes=["initial errors zero; earth rate and Schuler feedback neglected "
                              "(rins-model.md section 5)"])
-
-
-def run_simplified(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
-    """The simplified model alone on an iterable of ImuChunk (see ``navigate.navigate``)."""
-    from host_tools.nav.navigate import navigate
-    return navigate(chunks, rate_hz, ["simplified"], errors=errors, **kwargs)[0]

@@ -27,7 +27,6 @@ from scipy.spatial.transform import Rotation
 
 from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, radii_of_curvature
 from host_tools.exceptions import UsageError
-from host_tools.nav import NavErrors
 from host_tools.nav._numba_kernels import strapdown_chunk
 from host_tools.nav.inputs import ImuChunk, output_mask, sample_time_s
 
@@ -140,9 +139,3 @@ class Strapdown:
         r_n, r_e = radii_of_curvature(lat, h)
         dpos = np.stack([(out_pos[:, 1] - lon) * r_e * np.cos(lat), (out_pos[:, 0] - lat) * r_n], -1)
         return time_s, phi, out_v - vel, dpos
-
-
-def run_strapdown(chunks, rate_hz: float, truth: Truth, **kwargs) -> NavErrors:
-    """The strapdown model alone on an iterable of ImuChunk (see ``navigate.navigate``)."""
-    from host_tools.nav.navigate import navigate
-    return navigate(chunks, rate_hz, ["strapdown"], truth=truth, **kwargs)[0]

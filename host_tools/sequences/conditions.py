@@ -38,6 +38,7 @@ import numpy as np
 
 from host_tools.earth import dcm_body_to_nav, normal_gravity, omega_ie_n
 from host_tools.exceptions import UsageError
+from host_tools.nav.error_dynamics import linear_system_matrix
 from host_tools.sequences.motion_errors import (
     ERROR_TERMS,
     TERMS,
@@ -331,7 +332,7 @@ _FULL_MODEL_NODES = 48
 
 
 def full_model_period(result: Validation, latitude_rad: float) -> FullModelPeriod:
-    """Integrate the full linear error model (host_tools.nav.linear: earth rate at the
+    """Integrate the full linear error model (host_tools.nav.error_dynamics: earth rate at the
     latitude, Coriolis, Schuler coupling) over the validated period, from zero errors.
 
     x = (phi, dv, dE, dN), x_dot = A x + u, u_phi = -C_p^n dw with the gyros seeing the
@@ -339,11 +340,7 @@ def full_model_period(result: Validation, latitude_rad: float) -> FullModelPerio
     Per segment x(T) = expm(A T) x(0) + integral expm(A (T - t)) u(t) dt, the integral
     by Gauss-Legendre quadrature.
     """
-    # Imported here: the navigation package loads cantools and numba (about half a
-    # second), which only --model full needs.
-    from scipy.linalg import expm
-
-    from host_tools.nav.linear import linear_system_matrix
+    from scipy.linalg import expm  # here: only --model full needs scipy.linalg
 
     A = linear_system_matrix(latitude_rad)
     w_ie_n = omega_ie_n(latitude_rad)

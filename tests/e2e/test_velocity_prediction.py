@@ -21,9 +21,8 @@ import pytest
 from firmware_sim.config import load_config
 from firmware_sim.trajectory import GimbalTrajectory
 from host_tools.error_config import load_error_config
-from host_tools.nav.linear import run_linear
-from host_tools.nav.simplified import run_simplified
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_linear, run_simplified, run_strapdown
+from host_tools.nav.strapdown import Truth
 from host_tools.sequences.conditions import full_model_period, term_values, validate_text
 from tests.helpers.imu_source import SequenceRunner, simulated_chunks
 

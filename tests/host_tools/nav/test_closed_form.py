@@ -28,8 +28,8 @@ import pytest
 
 from firmware_sim.config import load_config
 from host_tools.earth import normal_gravity, radii_of_curvature, schuler_period_s
-from host_tools.nav.linear import run_linear
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_linear, run_strapdown
+from host_tools.nav.strapdown import Truth
 from tests.helpers.imu_source import host_errors, simulated_chunks
 
 pytestmark = pytest.mark.slow  # about 20 s: 95 min of 100 Hz increments, two models

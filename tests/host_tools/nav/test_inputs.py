@@ -8,12 +8,15 @@ import numpy as np
 import pytest
 
 from firmware_sim.config import load_config
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.exceptions import UsageError
 from host_tools.nav.inputs import FileColumn, GapTooLong, load_stream, stream_from_arrays
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_strapdown
+from host_tools.nav.strapdown import Truth
 from tests.helpers.imu_source import DTHETA_LSB_RAD, decoded_arrays, drop_samples, host_errors, simulated_chunks
 
 RATE = 200
+HOST_DBC = dbc_version_text(load_database())
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +31,7 @@ def arrays(cfg):
 
 
 def _nav(cfg, arrays, **kw):
-    stream = stream_from_arrays(arrays)
+    stream = stream_from_arrays(arrays, host_dbc_version=HOST_DBC)
     return run_strapdown(stream.slices(), stream.rate_hz, Truth.static(host_errors(cfg).site),
                          gap_reasons=stream.gap_reasons, **kw)
 
@@ -36,20 +39,20 @@ def _nav(cfg, arrays, **kw):
 def test_no_imu_data(arrays):
     empty = dict(arrays, imu_sample_counter=np.zeros(0, np.int64))
     with pytest.raises(UsageError, match="no IMU data"):
-        stream_from_arrays(empty)
+        stream_from_arrays(empty, host_dbc_version=HOST_DBC)
     missing = {k: v for k, v in arrays.items() if k != "imu_dtheta_rad"}
     with pytest.raises(UsageError, match="no IMU data .missing imu_dtheta_rad"):
-        stream_from_arrays(missing)
+        stream_from_arrays(missing, host_dbc_version=HOST_DBC)
 
 
 def test_no_encoder_angles(arrays):
     with pytest.raises(UsageError, match="no encoder angles"):
-        stream_from_arrays({k: v for k, v in arrays.items() if k != "gimbal_inner_deg"})
+        stream_from_arrays({k: v for k, v in arrays.items() if k != "gimbal_inner_deg"}, host_dbc_version=HOST_DBC)
 
 
 def test_other_dbc_version(arrays):
     with pytest.raises(UsageError, match="DBC version '2.0'"):
-        stream_from_arrays(dict(arrays, dbc_version=np.array("2.0")))
+        stream_from_arrays(dict(arrays, dbc_version=np.array("2.0")), host_dbc_version=HOST_DBC)
 
 
 @pytest.mark.parametrize("key, index, where", [("imu_dvel_mps", (123, 2), "row 123, column 2"),
@@ -58,26 +61,26 @@ def test_non_finite_value_is_located(arrays, key, index, where):
     bad = {k: np.array(v, copy=True) for k, v in arrays.items()}
     bad[key][index] = np.nan
     with pytest.raises(UsageError, match=f"non-finite value in .*{key} at {where}"):
-        stream_from_arrays(bad)
+        stream_from_arrays(bad, host_dbc_version=HOST_DBC)
 
 
 def test_counter_must_increase(arrays):
     bad = dict(arrays, imu_sample_counter=arrays["imu_sample_counter"].copy())
     bad["imu_sample_counter"][50] = bad["imu_sample_counter"][49]
     with pytest.raises(UsageError, match="does not increase at row 50"):
-        stream_from_arrays(bad)
+        stream_from_arrays(bad, host_dbc_version=HOST_DBC)
 
 
 def test_load_stream_reads_npz_and_refuses_garbage(tmp_path, arrays):
     good = tmp_path / "run.npz"
     np.savez(good, **arrays)
-    assert len(load_stream(good)) == len(arrays["imu_sample_counter"])
+    assert len(load_stream(good, host_dbc_version=HOST_DBC)) == len(arrays["imu_sample_counter"])
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")
     with pytest.raises(UsageError, match="not a readable npz"):
-        load_stream(junk)
+        load_stream(junk, host_dbc_version=HOST_DBC)
     with pytest.raises(UsageError, match="no such file"):
-        load_stream(tmp_path / "absent.npz")
+        load_stream(tmp_path / "absent.npz", host_dbc_version=HOST_DBC)
 
 
 def test_gap_in_a_dwell_is_bridged_with_no_effect(cfg, arrays):
@@ -118,7 +121,7 @@ def test_stored_npz_is_read_by_chunk_and_equals_a_compressed_one(tmp_path, array
     stored, compressed = tmp_path / "stored.npz", tmp_path / "compressed.npz"
     np.savez(stored, **arrays)
     np.savez_compressed(compressed, **arrays)
-    a, b = load_stream(stored), load_stream(compressed)
+    a, b = load_stream(stored, host_dbc_version=HOST_DBC), load_stream(compressed, host_dbc_version=HOST_DBC)
     # the stored file stays on disk (read chunk by chunk), the compressed one is read whole
     assert isinstance(a.dtheta_rad, FileColumn) and isinstance(b.dtheta_rad, np.ndarray)
     for x, y in zip(a.slices(5000), b.slices(5000)):
@@ -133,8 +136,8 @@ def test_checks_find_the_row_beyond_the_first_block(arrays, monkeypatch):
                imu_sample_counter=arrays["imu_sample_counter"].copy())
     bad["imu_dvel_mps"][5432, 0] = -np.inf
     with pytest.raises(UsageError, match="imu_dvel_mps at row 5432, column 0"):
-        stream_from_arrays(bad)
+        stream_from_arrays(bad, host_dbc_version=HOST_DBC)
     bad["imu_dvel_mps"][5432, 0] = 0.0
     bad["imu_sample_counter"][3000] = 0
     with pytest.raises(UsageError, match="does not increase at row 3000"):
-        stream_from_arrays(bad)
+        stream_from_arrays(bad, host_dbc_version=HOST_DBC)

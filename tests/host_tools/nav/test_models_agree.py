@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 
 from firmware_sim.config import load_config
-from host_tools.nav.linear import run_linear
-from host_tools.nav.simplified import run_simplified
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_linear, run_simplified, run_strapdown
+from host_tools.nav.strapdown import Truth
 from tests.helpers.imu_source import OPT16, host_errors, simulated_chunks
 
 

@@ -14,7 +14,8 @@ from pyins import sim, transform
 from scipy.spatial.transform import Rotation
 
 from host_tools.nav.inputs import ImuChunk
-from host_tools.nav.strapdown import load_truth, run_strapdown
+from host_tools.nav.navigate import run_strapdown
+from host_tools.nav.strapdown import load_truth
 from tests.helpers.pyins_reference import T_ENU_NED
 
 RATE_HZ = 100.0

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from firmware_sim.config import load_config
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_strapdown
+from host_tools.nav.strapdown import Truth
 from tests.helpers.imu_source import OPT16, host_errors, simulated_chunks
 from tests.helpers.pyins_reference import pyins_errors, pyins_inputs, pyins_navigate
 

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from firmware_sim.config import load_config
-from host_tools.nav.strapdown import Truth, run_strapdown
+from host_tools.nav.navigate import run_strapdown
+from host_tools.nav.strapdown import Truth
 from host_tools.sequences.motion_errors import BIAS_TERMS, TERMS, motion_errors_closed_form
 from host_tools.sequences.motions import MOTIONS
 from tests.helpers.imu_source import SequenceRunner, host_errors, simulated_chunks

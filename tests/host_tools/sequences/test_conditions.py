@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 from host_tools.cli import main
 from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, omega_ie_n, rotation_x
-from host_tools.nav.linear import linear_system_matrix
+from host_tools.nav.error_dynamics import linear_system_matrix
 from host_tools.sequences.conditions import full_model_period, validate_sequence, validate_text
 from host_tools.sequences.motion_errors import ERROR_TERMS, TERMS
 from host_tools.sequences.motions import MOTIONS, motion_from, parse_sequence

@@ -141,7 +141,7 @@ class GimbalConfig(_Table):
 class SiteConfig(_Table):
     """``[site]``: geodetic position (deg, m) and the vehicle's heading, pitch, roll (deg).
 
-    Heading: body y (forward) axis from north, clockwise; see ``earth.dcm_body_to_nav``.
+    Heading: body y (forward) axis from north, clockwise; see ``earth.dcm_body_to_nav_rad``.
     """
 
     TABLE: ClassVar[str] = "site"

@@ -91,7 +91,7 @@ def rot_z(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def dcm_body_to_nav(heading_rad: float, pitch_rad: float, roll_rad: float) -> np.ndarray:
+def dcm_body_to_nav_rad(heading_rad: float, pitch_rad: float, roll_rad: float) -> np.ndarray:
     """``C_b_n`` for a right-forward-up body in the ENU frame, ``Rz(-heading) Rx(pitch) Ry(roll)``.
 
     Convention (docs/config.md ``[site]``): heading = angle of the forward axis y_b from

@@ -3,7 +3,7 @@
 Truth model (rins-model.md sections 2, 3, 8; docs/firmware-physics.md):
 
 - the vehicle is static at the site; ``C_b_n`` from heading, pitch and roll
-  (``earth.dcm_body_to_nav``); the platform ``C_p_n(t) = C_b_n Rz(alpha(t)) Rx(beta(t))``;
+  (``earth.dcm_body_to_nav_rad``); the platform ``C_p_n(t) = C_b_n Rz(alpha(t)) Rx(beta(t))``;
 - gyro truth ``omega_ip_p = C_n_p omega_ie_n + omega_bp_p``, with
   ``omega_bp_p = Rx(beta)^T (0, 0, alpha_dot) + (beta_dot, 0, 0)``
   ``= (beta_dot, alpha_dot sin beta, alpha_dot cos beta)``;
@@ -42,7 +42,7 @@ import numba
 import numpy as np
 
 from .config import FirmwareConfig
-from .earth import EARTH_RATE_RAD_S, dcm_body_to_nav, earth_rate_n, normal_gravity_mps2, rot_x, rot_z
+from .earth import EARTH_RATE_RAD_S, dcm_body_to_nav_rad, earth_rate_n, normal_gravity_mps2, rot_x, rot_z
 from .sensor_errors import SensorErrorModel
 from .trajectory import GimbalTrajectory
 from .vehicle import VehicleMotion, _radii, vehicle_kinematics
@@ -84,7 +84,7 @@ class ImuSimulator:
         self.rate_hz: int = config.imu.rate_hz
         self.dt_s: float = 1.0 / self.rate_hz
         site = config.site
-        self.C_b_n = dcm_body_to_nav(site.heading_deg * DEG, site.pitch_deg * DEG,
+        self.C_b_n = dcm_body_to_nav_rad(site.heading_deg * DEG, site.pitch_deg * DEG,
                                      site.roll_deg * DEG)
         self.omega_ie_n = earth_rate_n(site.latitude_deg * DEG)
         self.gravity_mps2 = normal_gravity_mps2(site.latitude_deg * DEG, site.height_m)

@@ -13,7 +13,7 @@ oscillates about the course and the site's pitch and roll by sinusoidal ``roll``
     v_n(t)     = (speed sin(course), speed cos(course), d(heave)/dt)  ENU, m/s
     heading(t) = course + yaw(t);  pitch(t) = pitch_site + pitch(t);  roll(t) = roll_site + roll(t)
     height(t)  = height_site + heave(t);  sinusoid(t) = A sin(2 pi t / T + phase)
-    C_b_n(t)   = Rz(-heading) Rx(pitch) Ry(roll)                       (earth.dcm_body_to_nav)
+    C_b_n(t)   = Rz(-heading) Rx(pitch) Ry(roll)                       (earth.dcm_body_to_nav_rad)
 
 Latitude and longitude follow from the velocity on the WGS-84 ellipsoid,
 ``dL/dt = v_N / (R_N + h)``, ``dlambda/dt = v_E / ((R_E + h) cos L)`` (Groves eq. 2.111),

@@ -102,7 +102,7 @@ def rotation_z(angle_rad) -> np.ndarray:
     return _elementary_rotation(angle_rad, 0, 1)
 
 
-def dcm_body_to_nav(heading_deg, pitch_deg, roll_deg) -> np.ndarray:
+def dcm_body_to_nav_deg(heading_deg, pitch_deg, roll_deg) -> np.ndarray:
     """C_b^n for ENU navigation and right-forward-up body axes.
 
     Heading: the body's forward (y) axis from north, clockwise; pitch: nose up about

@@ -88,7 +88,7 @@ class DeviceClock:
 
 
 @dataclass
-class Segment:
+class StatusSegment:
     """A stretch of constant (State, Phase, Motion, StepIndex).
 
     Times in s: ``start_s``/``end_s`` on the device clock (None when the device sent no
@@ -133,7 +133,7 @@ class StateTimeline:
     """Segments and fault events from a stream of decoded DeviceStatus frames."""
 
     def __init__(self) -> None:
-        self.segments: list[Segment] = []
+        self.segments: list[StatusSegment] = []
         self.faults: list[FaultEvent] = []
         self.last_status: dict | None = None
         self.status_frames = 0          # DeviceStatus frames added so far
@@ -150,7 +150,7 @@ class StateTimeline:
         if current is None or (current.state, current.phase, current.motion, current.step_index) != (
             state, phase, motion, step
         ):
-            self.segments.append(Segment(
+            self.segments.append(StatusSegment(
                 state=state, phase=phase, motion=motion, step_index=step,
                 attitude=str(signals["Attitude"]), sequence_id=str(signals["SequenceId"]),
                 start_s=device_s, start_wall_s=wall_s, end_s=device_s, end_wall_s=wall_s,
@@ -168,13 +168,13 @@ class StateTimeline:
         """The latest State reported, or None before the first DeviceStatus."""
         return None if self.last_status is None else str(self.last_status["State"])
 
-    def motions(self) -> list[Segment]:
+    def motions(self) -> list[StatusSegment]:
         """The motions performed (Phase ROTATING), in order, one segment per motion.
 
         A motion during which the State changed (RUNNING -> STOPPING: STOP finishes the
         motion in progress) is one motion: its segments are joined, State the first one's.
         """
-        merged: list[Segment] = []
+        merged: list[StatusSegment] = []
         previous = None
         for seg in self.segments:
             if seg.phase == "ROTATING":
@@ -185,7 +185,7 @@ class StateTimeline:
             previous = seg if seg.phase == "ROTATING" else None
         return merged
 
-    def dwells(self) -> list[Segment]:
+    def dwells(self) -> list[StatusSegment]:
         """The dwells (Phase DWELL), in order."""
         return [s for s in self.segments if s.phase == "DWELL"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from host_tools.earth import dcm_body_to_nav, normal_gravity, omega_ie_n
+from host_tools.earth import dcm_body_to_nav_deg, normal_gravity, omega_ie_n
 from host_tools.nav._numba_kernels import error_forcing_chunk
 
 
@@ -42,7 +42,7 @@ class ErrorForcing:
 
     def __init__(self, errors, outer_deg0: float, inner_deg0: float, with_earth_rate: bool):
         site = errors.site
-        self.C_b_n = dcm_body_to_nav(site.heading_deg, site.pitch_deg, site.roll_deg)
+        self.C_b_n = dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg)
         self.omega_ie_n = omega_ie_n(site.latitude_rad) if with_earth_rate else np.zeros(3)
         self.f_n = np.array([0.0, 0.0, float(normal_gravity(site.latitude_rad, site.height_m))])
         self.gyro = errors.gyro

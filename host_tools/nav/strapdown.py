@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, radii_of_curvature
+from host_tools.earth import dcm_body_to_nav_deg, dcm_platform_to_body, radii_of_curvature
 from host_tools.exceptions import UsageError
 from host_tools.nav._numba_kernels import strapdown_chunk
 from host_tools.nav.inputs import ImuChunk, output_mask, sample_time_s
@@ -62,14 +62,14 @@ class Truth:
         t = np.asarray(time_s, dtype=float)
         if len(self.time_s) == 1:
             take = lambda a: np.broadcast_to(a[0], t.shape + a.shape[1:])  # noqa: E731
-            C_b_n = dcm_body_to_nav(*self.hpr_deg[0])
+            C_b_n = dcm_body_to_nav_deg(*self.hpr_deg[0])
             return (*(take(a) for a in (self.lat_rad, self.lon_rad, self.height_m, self.vel_enu_mps)),
                     np.broadcast_to(C_b_n, t.shape + (3, 3)))
         interp = lambda a: np.interp(t, self.time_s, a)  # noqa: E731
         lat, lon, h = interp(self.lat_rad), interp(self.lon_rad), interp(self.height_m)
         vel = np.stack([interp(self.vel_enu_mps[:, i]) for i in range(3)], -1)
         heading = interp(np.unwrap(self.hpr_deg[:, 0], period=360.0))
-        return lat, lon, h, vel, dcm_body_to_nav(heading, interp(self.hpr_deg[:, 1]), interp(self.hpr_deg[:, 2]))
+        return lat, lon, h, vel, dcm_body_to_nav_deg(heading, interp(self.hpr_deg[:, 1]), interp(self.hpr_deg[:, 2]))
 
 
 def load_truth(path: str | os.PathLike) -> Truth:

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host_tools.earth import dcm_body_to_nav, normal_gravity, omega_ie_n
+from host_tools.earth import dcm_body_to_nav_deg, normal_gravity, omega_ie_n
 from host_tools.exceptions import UsageError
 from host_tools.nav.error_dynamics import linear_system_matrix
 from host_tools.sequences.motion_errors import (
@@ -247,7 +247,7 @@ def validate_sequence(motions, rate_rad_s: float, dwell_s: float, start: str | N
     check_chain(motions, start=start, closed=True)
     require_positive(rate_rad_s, "the gimbal rate")
     require_positive(dwell_s, "the dwell time")
-    C_b_n = dcm_body_to_nav(heading_deg, 0.0, 0.0)
+    C_b_n = dcm_body_to_nav_deg(heading_deg, 0.0, 0.0)
     segments = period_segments(motions, rate_rad_s, dwell_s)
     state, variation = propagate_period(segments)
     per_motion = np.array([exact_motion_errors(m.code) for m in motions])

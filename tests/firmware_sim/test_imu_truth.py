@@ -60,13 +60,13 @@ def test_normal_gravity_wgs84_values():
 def test_earth_rate_and_body_attitude_convention():
     w = earth.earth_rate_n(37 * DEG)
     np.testing.assert_allclose(w, 7.292115e-5 * np.array([0, math.cos(37 * DEG), math.sin(37 * DEG)]))
-    C = earth.dcm_body_to_nav(90 * DEG, 0.0, 0.0)
+    C = earth.dcm_body_to_nav_rad(90 * DEG, 0.0, 0.0)
     np.testing.assert_allclose(C @ [0, 1, 0], [1, 0, 0], atol=1e-15)   # heading 90: forward east
-    C = earth.dcm_body_to_nav(0.0, 10 * DEG, 0.0)
+    C = earth.dcm_body_to_nav_rad(0.0, 10 * DEG, 0.0)
     assert (C @ [0, 1, 0])[2] > 0                                        # pitch up: nose up
-    C = earth.dcm_body_to_nav(0.0, 0.0, 10 * DEG)
+    C = earth.dcm_body_to_nav_rad(0.0, 0.0, 10 * DEG)
     assert (C @ [1, 0, 0])[2] < 0                                        # roll +: right side down
-    C = earth.dcm_body_to_nav(0.3, -0.2, 0.7)
+    C = earth.dcm_body_to_nav_rad(0.3, -0.2, 0.7)
     np.testing.assert_allclose(C @ C.T, np.eye(3), atol=1e-15)
     assert np.linalg.det(C) == pytest.approx(1.0)
     np.testing.assert_allclose(dcm_platform_to_body(math.pi, math.pi), np.diag([-1, 1, -1]), atol=1e-15)

@@ -5,7 +5,7 @@ The reference is written here from the profile's definition (docs/firmware-physi
 and the gimbal rate by central differences of C_b^n(t) and C_p^b(t), dv/dt by central
 differences of the velocity, latitude by scipy's DOP853 at rtol 1e-13, and each sample's
 integral by 16-point Gauss-Legendre between the breakpoints. It shares with the
-emulator only the conventions (dcm_body_to_nav, normal gravity, the radii).
+emulator only the conventions (dcm_body_to_nav_rad, normal gravity, the radii).
 """
 
 import dataclasses
@@ -74,7 +74,7 @@ def attitude(t):
     h = course + sine("yaw", t)
     p = SITE["pitch_deg"] * DEG + sine("pitch", t)
     r = SITE["roll_deg"] * DEG + sine("roll", t)
-    return np.array([earth.dcm_body_to_nav(*a) for a in zip(np.atleast_1d(h), np.atleast_1d(p), np.atleast_1d(r))])
+    return np.array([earth.dcm_body_to_nav_rad(*a) for a in zip(np.atleast_1d(h), np.atleast_1d(p), np.atleast_1d(r))])
 
 
 def vee(S):

@@ -15,7 +15,7 @@ import pandas as pd
 from pyins import strapdown, transform
 from pyins.util import ACCEL_COLS, GYRO_COLS, LLA_COLS, RPH_COLS, VEL_COLS
 
-from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, radii_of_curvature
+from host_tools.earth import dcm_body_to_nav_deg, dcm_platform_to_body, radii_of_curvature
 
 T_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
@@ -28,7 +28,7 @@ def pyins_inputs(time_s, dtheta_rad, dvel_mps):
 
 def pyins_navigate(imu: pd.DataFrame, site, outer_deg0: float, inner_deg0: float):
     """Integrate with pyins from the true initial state; returns its trajectory DataFrame."""
-    C_p_n = dcm_body_to_nav(site.heading_deg, site.pitch_deg, site.roll_deg) @ dcm_platform_to_body(
+    C_p_n = dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg) @ dcm_platform_to_body(
         np.radians(outer_deg0), np.radians(inner_deg0))
     values = [np.degrees(site.latitude_rad), np.degrees(site.longitude_rad), site.height_m, 0.0, 0.0, 0.0,
               *transform.mat_to_rph(T_ENU_NED @ C_p_n @ T_ENU_NED)]
@@ -48,7 +48,7 @@ def pyins_errors(trajectory: pd.DataFrame, site, times_s, outer_deg, inner_deg):
     dvel = np.stack([rows.VE.to_numpy(), rows.VN.to_numpy(), -rows.VD.to_numpy()], -1)
     C_hat_p_n = T_ENU_NED @ transform.mat_from_rph(rows[RPH_COLS].to_numpy()) @ T_ENU_NED
     C_p_b = dcm_platform_to_body(np.radians(outer_deg), np.radians(inner_deg))
-    C_b_n = dcm_body_to_nav(site.heading_deg, site.pitch_deg, site.roll_deg)
+    C_b_n = dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg)
     E = C_b_n @ C_p_b @ np.swapaxes(C_hat_p_n, -1, -2)   # C C_hat^T = R(phi)
     phi = np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], -1) / 2
     return dpos, dvel, phi

@@ -29,10 +29,10 @@ def test_earth_rate_and_frames():
     assert np.allclose(earth.omega_ie_n(math.radians(37.0)),
                        7.292115e-5 * np.array([0.0, math.cos(math.radians(37.0)), math.sin(math.radians(37.0))]))
     # heading 90 deg: forward (body y) points east
-    assert np.allclose(earth.dcm_body_to_nav(90.0, 0.0, 0.0) @ [0, 1, 0], [1, 0, 0])
+    assert np.allclose(earth.dcm_body_to_nav_deg(90.0, 0.0, 0.0) @ [0, 1, 0], [1, 0, 0])
     # attitude C of the model: C_p^b = diag(-1, 1, -1)
     assert np.allclose(earth.dcm_platform_to_body(math.pi, math.pi), np.diag([-1.0, 1.0, -1.0]))
-    stacked = earth.dcm_body_to_nav(np.array([0.0, 90.0]), np.zeros(2), np.zeros(2))
+    stacked = earth.dcm_body_to_nav_deg(np.array([0.0, 90.0]), np.zeros(2), np.zeros(2))
     assert stacked.shape == (2, 3, 3) and np.allclose(stacked[0], np.eye(3))
 
 

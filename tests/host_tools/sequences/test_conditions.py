@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from host_tools.cli import main
-from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, omega_ie_n, rotation_x
+from host_tools.earth import dcm_body_to_nav_deg, dcm_platform_to_body, omega_ie_n, rotation_x
 from host_tools.nav.error_dynamics import linear_system_matrix
 from host_tools.sequences.conditions import full_model_period, validate_sequence, validate_text
 from host_tools.sequences.motion_errors import ERROR_TERMS, TERMS
@@ -83,7 +83,7 @@ def test_closed_form_integrals_equal_numerical(text, rate_dps, dwell_s):
 def test_heading_rotates_the_results():
     motions = parse_sequence(OPT8)
     v = validate_sequence(motions, 0.2, 5.0, heading_deg=40.0)
-    y = _integrate(motions, 0.2, 5.0, C_b_n=dcm_body_to_nav(40.0, 0, 0))
+    y = _integrate(motions, 0.2, 5.0, C_b_n=dcm_body_to_nav_deg(40.0, 0, 0))
     assert _close(v.int_phi, y[:, 3:6])
     v0 = validate_sequence(motions, 0.2, 5.0)
     assert v.norm(v.dv_mps) == pytest.approx(v0.norm(v0.dv_mps), rel=1e-12)

@@ -17,7 +17,7 @@ import threading
 import can
 
 from . import FIRMWARE_VERSION
-from .config import ConfigError, load_config
+from .config import ConfigError, load_statistical_config
 from .node import FirmwareNode
 from .protocol import DEFAULT_DBC_PATH, load_database
 
@@ -85,8 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fd", action="store_true", help="IMU as one CAN FD frame per sample (default: config's [imu] format)")
     p.add_argument("--config", metavar="FILE", help="emulator TOML config (docs/config.md)")
     p.add_argument("--speed", type=_speed, default=1.0, metavar="FACTOR|max", help="simulation speed (default 1)")
-    p.add_argument("--seed", type=_seed, default=0, help="seed of the random sensor errors (default 0)")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help="seed of the random sensor errors: the noise, and the draw of errors given "
+                        "as distributions, NAME_sigma / NAME_uniform (default 0)")
     p.add_argument("--dbc", metavar="PATH", default=str(DEFAULT_DBC_PATH), help="the DBC contract")
+    p.add_argument("--truth-out", metavar="FILE.npz",
+                   help="on stop, write the true trajectory (the host's `nav --truth` format) to FILE.npz")
+    p.add_argument("--truth-interval", type=float, default=1.0, metavar="S",
+                   help="row spacing of --truth-out, s, a whole number of IMU samples (default 1)")
     p.add_argument("--version", action="version", version="rins-fw " + ".".join(map(str, FIRMWARE_VERSION)))
     return p
 
@@ -127,13 +133,16 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, stop: threading.Event) -> int:
     try:
-        config = load_config(args.config)
+        statistical = load_statistical_config(args.config)
+        config = statistical.draw(args.seed)   # errors given as distributions: one realisation
         fd = args.fd or config.imu.format == "fd"
         try:
             load_database(args.dbc)
         except Exception as exc:  # cantools raises many kinds for a bad file
             raise UsageError(f"--dbc {args.dbc}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
         kwargs = bus_kwargs(args, fd)
+        if args.truth_out is not None:
+            check_truth_out(args.truth_out, args.truth_interval, config.imu.rate_hz)
     except (ConfigError, UsageError) as exc:
         print(f"rins-fw: error: {exc}", file=sys.stderr)
         return 2
@@ -146,18 +155,39 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         print(f"rins-fw: error: cannot open the bus {kwargs}: {exc}", file=sys.stderr)
         return 1
     try:
-        node = FirmwareNode(bus, config, fd=fd, speed=args.speed, seed=args.seed, dbc_path=args.dbc)
+        node = FirmwareNode(bus, config, fd=fd, speed=args.speed, seed=args.seed, dbc_path=args.dbc,
+                            truth_interval_s=None if args.truth_out is None else args.truth_interval)
         gc.freeze()          # the imports' objects are permanent: no full collection walks them mid-run
         speed = "max" if args.speed is None else f"{args.speed:g}x"
         print(f"rins-fw {'.'.join(map(str, FIRMWARE_VERSION))}: {kwargs.get('interface')} "
               f"channel {kwargs.get('channel')}, IMU {'fd' if fd else 'classic'} {config.imu.rate_hz} Hz, "
-              f"speed {speed}, seed {args.seed}, DBC {node.db.version} ({args.dbc}); SIGINT/SIGTERM stops",
+              f"speed {speed}, seed {args.seed}, DBC {node.db.version} ({args.dbc})"
+              + (f", {len(statistical.distributions)} error keys drawn from their distributions"
+                 if statistical.distributions else "") + "; SIGINT/SIGTERM stops",
               file=sys.stderr, flush=True)
         node.run(stop)
     finally:
         bus.shutdown()
     print(f"rins-fw: stopped at sim time {node.stats.sim_time_s:.3f} s", file=sys.stderr)
+    if node.truth is not None:
+        try:
+            node.truth.write(args.truth_out)
+        except OSError as exc:
+            print(f"rins-fw: error: --truth-out {args.truth_out}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+        print(f"rins-fw: wrote the truth to {args.truth_out}", file=sys.stderr)
     return 0
+
+
+def check_truth_out(path: str, interval_s: float, rate_hz: int) -> None:
+    """--truth-out must be a .npz in an existing directory; the interval a whole number of samples."""
+    if not path.endswith(".npz"):
+        raise UsageError(f"--truth-out {path}: must end in .npz")
+    if not os.path.isdir(os.path.dirname(path) or "."):
+        raise UsageError(f"--truth-out {path}: no such directory")
+    every = interval_s * rate_hz
+    if not (math.isfinite(every) and interval_s > 0 and round(every) >= 1 and abs(every - round(every)) < 1e-9):
+        raise UsageError(f"--truth-interval {interval_s:g}: must be a whole number of IMU samples (1/{rate_hz} s)")
 
 if __name__ == "__main__":
     sys.exit(main())

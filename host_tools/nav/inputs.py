@@ -86,9 +86,9 @@ class ImuStream:
     def __len__(self) -> int:
         return len(self.sample_counter)
 
-    def slices(self, chunk_samples: int = DEFAULT_CHUNK_SAMPLES) -> Iterator["ImuChunk"]:
-        """The stream as consecutive :class:`ImuChunk` views."""
-        for start in range(0, len(self), chunk_samples):
+    def slices(self, chunk_samples: int = DEFAULT_CHUNK_SAMPLES, first: int = 0) -> Iterator["ImuChunk"]:
+        """The stream from row ``first`` on as consecutive :class:`ImuChunk` views."""
+        for start in range(first, len(self), chunk_samples):
             stop = start + chunk_samples
             yield ImuChunk(self.sample_counter[start:stop], self.dtheta_rad[start:stop],
                            self.dvel_mps[start:stop], self.outer_deg[start:stop],
@@ -207,13 +207,24 @@ def stream_from_arrays(data, source: str = "<arrays>", *, host_dbc_version: str)
                      arrays["gimbal_outer_deg"], arrays["gimbal_inner_deg"], reasons, theirs, source)
 
 
-def load_stream(path: str | os.PathLike, *, host_dbc_version: str) -> ImuStream:
-    """Read a decoded npz (``rins-host decode``'s output) and check it (:func:`stream_from_arrays`)."""
+def load_decoded(path: str | os.PathLike) -> dict:
+    """The arrays of a decoded npz (``rins-host decode``'s output; stored columns are read on
+    demand, see :func:`npz_arrays`), unchecked."""
     where = os.fspath(path)
     if not Path(where).is_file():
         raise UsageError(f"{where}: no such file")
     try:
-        return stream_from_arrays(npz_arrays(where), where, host_dbc_version=host_dbc_version)
+        return npz_arrays(where)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise UsageError(f"{where}: not a readable npz: {exc}") from None
+
+
+def load_stream(path: str | os.PathLike, *, host_dbc_version: str) -> ImuStream:
+    """Read a decoded npz (:func:`load_decoded`) and check it (:func:`stream_from_arrays`)."""
+    where = os.fspath(path)
+    data = load_decoded(where)
+    try:               # the npz's columns are read from the file here
+        return stream_from_arrays(data, where, host_dbc_version=host_dbc_version)
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise UsageError(f"{where}: not a readable npz: {exc}") from None
 
@@ -239,9 +250,14 @@ class FileColumn:
         """The same column converted to ``dtype`` as it is read."""
         return FileColumn(self.path, self.offset, self.dtype, self.shape, dtype)
 
-    def __getitem__(self, rows: slice) -> np.ndarray:
+    def __getitem__(self, rows: slice | int) -> np.ndarray:
+        if isinstance(rows, (int, np.integer)):          # one row, as numpy indexes it
+            index = int(rows) + (len(self) if rows < 0 else 0)
+            if not 0 <= index < len(self):
+                raise IndexError(f"row {int(rows)} out of range for {len(self)} rows")
+            return self[index:index + 1][0]
         if not isinstance(rows, slice) or rows.step not in (None, 1):
-            raise TypeError("FileColumn supports contiguous row slices only")
+            raise TypeError("FileColumn supports contiguous row slices and single rows only")
         start, stop, _ = rows.indices(len(self))
         count = max(0, stop - start) * self._row
         block = np.fromfile(self.path, dtype=self.dtype, count=count,

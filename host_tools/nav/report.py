@@ -55,6 +55,27 @@ def _model_lines(r: NavErrors) -> list[str]:
     ]
 
 
+#: Marks of the error table, hours since the navigation started.
+TABLE_MARKS_H = (1.0, 8.0, 24.0, 72.0)
+
+
+def table_marks_h(duration_s: float) -> list[float]:
+    """The marks of :data:`TABLE_MARKS_H` a run of ``duration_s`` reaches (else its end)."""
+    return [h for h in TABLE_MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
+
+
+def error_table_lines(rows: list[tuple[str, NavErrors, int]], marks_h: list[float], title: str) -> list[str]:
+    """The Markdown table of ``compare`` and multi-input ``nav``: horizontal position error in nmi (m)
+    per run at each mark, the maximum and the IMU gaps; ``rows`` are (label, result, gaps)."""
+    header = ["run"] + [f"{h:g} h" for h in marks_h] + ["max", "IMU gaps"]
+    lines = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for label, result, gaps in rows:
+        peak = float(result.horizontal_m.max()) if len(result.time_s) else math.nan
+        cells = [label] + [nmi_and_metres(result.horizontal_error_at_m(h)) for h in marks_h] + [nmi_and_metres(peak), str(gaps)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def comparison_lines(results: list[NavErrors]) -> list[str]:
     """How far each model departs from the first one (same output samples)."""
     if len(results) < 2:

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import time
 from pathlib import Path
 
 import numpy as np
 
+from host_tools.commands.validate import executed_verdict
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
@@ -23,7 +25,6 @@ from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
 from host_tools.nav.report import metres_and_nmi as _m
-from host_tools.sequences.conditions import validate_text
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "demo"
@@ -95,13 +96,9 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
     executed = rins.executed_period()
     rate_dps = rins.measured_rate_dps() or config.gimbal.rate_dps
     dwell_s = rins.measured_dwell_s() or config.gimbal.dwell_s
-    check = validate_text(executed, rate_dps, dwell_s, latitude_deg=config.site.latitude_deg)
-    conditions = {
-        "attitude": bool(check.attitude_ok.all()),
-        "dwell": bool(check.dwell_ok),
-        "velocity": bool(check.velocity_ok.all()),
-        "position": bool(check.position_ok.all()),
-    }
+    check = executed_verdict(executed, rate_dps, dwell_s, args.errors)   # what rins-host validate says
+    failed = {f["condition"] for f in check["failed"]}
+    conditions = {"attitude": "attitude" not in failed, "dwell": "dwell" not in failed}
     nav = {}
     for key, r in (("sins", sins), ("rins", rins)):
         nav[key] = {
@@ -123,7 +120,7 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
         "measured_rate_dps": rate_dps,
         "measured_dwell_s": dwell_s,
         "conditions": conditions,
-        "meets_conditions_1_to_3": bool(check.meets_conditions_1_to_3),
+        "validate": check,
         "duration_s": duration_s,
         "imu": {"format": "fd" if args.fd else "classic", "rate_hz": config.imu.rate_hz},
         "errors_file": str(args.errors),
@@ -163,8 +160,7 @@ def _arcsec3(report: dict) -> str:
 
 
 def _markdown(s: dict) -> str:
-    c, sins, rins = s["conditions"], s["navigation"]["sins"], s["navigation"]["rins"]
-    yes = {True: "met", False: "NOT met"}
+    sins, rins = s["navigation"]["sins"], s["navigation"]["rins"]
     lines = [
         "# RINS demo summary", "",
         f"- emulated: {format_duration(s['duration_s'])} of device time, {s['imu']['format']} CAN, "
@@ -175,8 +171,8 @@ def _markdown(s: dict) -> str:
         f"- sequence executed (first period, from DeviceStatus): `{s['sequence_executed']}` "
         f"({s['motions_reported']} motions reported in all; measured rate {s['measured_rate_dps']:.2f} deg/s, "
         f"dwell {s['measured_dwell_s']:.2f} s)",
-        f"- optimal conditions for the executed sequence: attitude (1) {yes[c['attitude']]}, "
-        f"dwell (2) {yes[c['dwell']]}, velocity (3) {yes[c['velocity']]}, position (4) {yes[c['position']]}",
+        f"- the executed sequence, as `{shlex.join(['rins-host', *s['validate']['validate_argv']])}` judges it: "
+        f"{s['validate']['verdict_line']}; {s['validate']['graded_line']}",
         "",
         "| strapdown navigation | SINS (fixed at A) | RINS |",
         "|---|---|---|",

@@ -17,8 +17,9 @@ matching (no float tolerance) by sorting: O(4^(N/2) log) plus one row per sequen
 
 Only even N: an odd chain cannot close (host_tools.sequences.motions: attitude parity).
 Supported N: 2 to 18. The halves hold 4^(N/2) paths per middle attitude with their
-keys and metrics (about 1 kB each): at N = 18 that is about 1.3 GB;
-N = 20 (4^10 halves) would need about 6 GB, beyond the bench machine's 4 GB.
+keys and metrics (about 1 kB each): ``design --length 18 --count`` peaked at 1.17 GB RSS
+(22 s at load 20); N = 20 (4^10 halves) would need about 4 times that, beyond the bench
+machine's 4 GB.
 
 Velocity and position metrics are linear in the error terms, so each half carries its
 own (phi, int phi, double int phi) per unit gyro term from phi = 0, and (dv, dp) per unit

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad_vec
 
-from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body
+from host_tools.earth import dcm_body_to_nav_deg, dcm_platform_to_body
 from host_tools.sequences.accel_errors import (
     ACCEL_ERROR_TERMS,
     ACCEL_TERMS,
@@ -49,7 +49,7 @@ def test_velocity_closed_form_equals_quadrature(motion, rate_dps):
 
 @pytest.mark.parametrize("heading_deg", (30.0, -117.0))
 def test_closed_form_equals_quadrature_with_heading(heading_deg):
-    C_b_n = dcm_body_to_nav(heading_deg, 0.0, 0.0)
+    C_b_n = dcm_body_to_nav_deg(heading_deg, 0.0, 0.0)
     for motion in MOTIONS:
         a = motion_accel_closed_form(motion, 0.2, G, C_b_n)
         assert np.abs(a - motion_accel_numerical(motion, 0.2, G, C_b_n)).max() < 1e-9

@@ -30,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from host_tools.canbus.logs import LogRecorder
-from host_tools.contract.dbc import load_database
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.device.link import DeviceLink
 from host_tools.device.session import DeviceSession
 from host_tools.emulation.seam import load_emulator_config, running_emulator, unique_virtual_channel, with_vehicle
@@ -39,8 +39,9 @@ from host_tools.exceptions import CommandError
 from host_tools.nav import NavErrors
 from host_tools.nav.align import METHODS, align, alignment_report
 from host_tools.nav.inputs import load_stream
+from host_tools.nav.navigate import run_strapdown
 from host_tools.nav.report import TABLE_MARKS_H
-from host_tools.nav.strapdown import load_truth, run_strapdown
+from host_tools.nav.strapdown import load_truth
 from host_tools.sequences.motions import resolve_sequence
 from host_tools.traffic.decode.decoder import decode_log
 
@@ -186,7 +187,7 @@ def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: flo
     truth_path = out_dir / f"{case.slug}.truth.npz"
     node.truth.write(truth_path)
     summary = decode_log(log_path, decoded_path, db)
-    stream = load_stream(decoded_path)
+    stream = load_stream(decoded_path, host_dbc_version=dbc_version_text(db))
     truth = load_truth(truth_path)
     alignment, first_row = None, 0
     if align_s is not None:

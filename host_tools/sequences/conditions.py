@@ -44,8 +44,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from host_tools.earth import dcm_body_to_nav, normal_gravity, omega_ie_n
+from host_tools.earth import dcm_body_to_nav_deg, normal_gravity, omega_ie_n
 from host_tools.exceptions import UsageError
+from host_tools.nav.error_dynamics import linear_system_matrix
 from host_tools.sequences.accel_errors import (
     ACCEL_ERROR_TERMS,
     ACCEL_TERMS,
@@ -300,7 +301,7 @@ def validate_sequence(motions, rate_rad_s: float, dwell_s: float, start: str | N
     check_chain(motions, start=start, closed=True)
     require_positive(rate_rad_s, "the gimbal rate")
     require_positive(dwell_s, "the dwell time")
-    C_b_n = dcm_body_to_nav(heading_deg, 0.0, 0.0)
+    C_b_n = dcm_body_to_nav_deg(heading_deg, 0.0, 0.0)
     g_mps2 = float(normal_gravity(math.radians(latitude_deg)))
     segments = period_segments(motions, rate_rad_s, dwell_s, g_mps2)
     state, variation, accel_variation = propagate_period(segments)
@@ -394,7 +395,7 @@ _FULL_MODEL_NODES = 48
 
 
 def full_model_period(result: Validation, latitude_rad: float) -> FullModelPeriod:
-    """Integrate the full linear error model (host_tools.nav.linear: earth rate at the
+    """Integrate the full linear error model (host_tools.nav.error_dynamics: earth rate at the
     latitude, Coriolis, Schuler coupling) over the validated period, from zero errors,
     for each of the 24 terms of ALL_TERMS.
 
@@ -405,11 +406,7 @@ def full_model_period(result: Validation, latitude_rad: float) -> FullModelPerio
     Per segment x(T) = expm(A T) x(0) + integral expm(A (T - t)) u(t) dt, the integral
     by Gauss-Legendre quadrature.
     """
-    # Imported here: the navigation package loads cantools and numba (about half a
-    # second), which only --model full needs.
-    from scipy.linalg import expm
-
-    from host_tools.nav.linear import linear_system_matrix
+    from scipy.linalg import expm  # here: only --model full needs scipy.linalg
 
     A = linear_system_matrix(latitude_rad)
     w_ie_n = omega_ie_n(latitude_rad)

@@ -164,7 +164,8 @@ def test_on_a_swaying_moored_base_rotation_still_beats_the_fixed_heading(dbc_pat
                   np.stack([rows["heading_deg"], rows["pitch_deg"], rows["roll_deg"]], -1))
     heading = {}
     for name, sequence in (("fixed", None), ("OPT16", OPT16)):
-        stream = stream_from_arrays(decoded_arrays(simulated_chunks(cfg, sequence, 610.0, seed=1), RATE_HZ))
+        stream = stream_from_arrays(decoded_arrays(simulated_chunks(cfg, sequence, 610.0, seed=1), RATE_HZ),
+                                    host_dbc_version=HOST_DBC)
         result = align(stream, WINDOW_S, "kalman", errors.site.latitude_rad, errors=errors)
         assert "swaying base" in result.notes[0]
         err = attitude_errors(result, truth)

@@ -14,18 +14,39 @@ DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "rins_gimbal.db
 
 @lru_cache(maxsize=8)
 def load_database(path: str | Path = DEFAULT_DBC_PATH) -> cantools.database.can.Database:
-    """Load the DBC strictly (overlapping signals or bad lengths are errors).
+    """Load a DBC strictly (overlapping signals or bad lengths are errors), cached.
 
     cantools is imported here, not with the module: it imports python-can, which pulls
     asammdf and pandas in when the mf4 extra is installed (``rins-host CMD --help``
-    needs none of it)."""
+    needs none of it).
+
+    Parameters
+    ----------
+    path : str or Path
+        The DBC (default: the project's ``dbc/rins_gimbal.dbc``).
+
+    Returns
+    -------
+    cantools.database.can.Database
+    """
     import cantools
 
     return cantools.database.load_file(str(path), strict=True)
 
 
 def dbc_version(db) -> tuple[int, int]:
-    """(major, minor) from the DBC's ``VERSION "major.minor"`` line."""
+    """The DBC's version.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database
+        The DBC.
+
+    Returns
+    -------
+    tuple of int
+        (major, minor) from its ``VERSION "major.minor"`` line.
+    """
     major, minor = (int(x) for x in db.version.split(".")[:2])
     return major, minor
 
@@ -36,8 +57,22 @@ def dbc_version_text(db) -> str:
 
 
 def load_user_database(path: str | Path) -> cantools.database.can.Database:
-    """``load_database`` for a path from the command line: a missing or unusable file is
-    a ``UsageError`` with one line naming it."""
+    """:func:`load_database` for a path from the command line.
+
+    Parameters
+    ----------
+    path : str or Path
+        The DBC the user named.
+
+    Returns
+    -------
+    cantools.database.can.Database
+
+    Raises
+    ------
+    UsageError
+        One line naming the file, when it is missing or not a usable DBC.
+    """
     from host_tools.exceptions import UsageError
 
     if not Path(path).is_file():

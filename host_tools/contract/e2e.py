@@ -43,20 +43,58 @@ def _id_bytes(frame_id: int) -> bytes:
 
 
 def frame_crc(frame_id: int, data: bytes) -> int:
-    """The CRC the DBC's rule gives for this frame (its stored Crc bytes are not covered)."""
+    """The CRC the DBC's rule gives for a frame (its stored Crc bytes are not covered).
+
+    Parameters
+    ----------
+    frame_id : int
+        The 11-bit frame ID (its two bytes, little-endian, start the covered data).
+    data : bytes
+        The whole payload: 8 bytes (CRC-8/AUTOSAR over bytes 1..7) or more (CRC-16/CCITT-FALSE
+        over bytes 2..L-1).
+
+    Returns
+    -------
+    int
+        The CRC value.
+    """
     crc = _crc_class(len(data))
     covered = _id_bytes(frame_id) + bytes(data[crc.bytewidth():])
     return crc.calc(covered)
 
 
 def stored_crc(data: bytes) -> int:
-    """The Crc value the frame carries: byte 0, or bytes 0-1 little-endian for FD frames."""
+    """The Crc value a frame carries.
+
+    Parameters
+    ----------
+    data : bytes
+        The payload.
+
+    Returns
+    -------
+    int
+        Byte 0, or bytes 0-1 little-endian for a frame longer than 8 bytes.
+    """
     width = _crc_class(len(data)).bytewidth()
     return int.from_bytes(bytes(data[:width]), "little")
 
 
 def crc_ok(frame_id: int, data: bytes) -> bool:
-    """True when the frame's Crc matches the rule; False also for a frame too short to carry one."""
+    """Whether a frame's stored Crc matches the rule (:func:`frame_crc`).
+
+    Parameters
+    ----------
+    frame_id : int
+        The frame ID.
+    data : bytes
+        The payload.
+
+    Returns
+    -------
+    bool
+        False also for a frame too short to carry a Crc and a Counter.
+    """
     try:
         return stored_crc(data) == frame_crc(frame_id, data)
     except ValueError:
@@ -64,7 +102,20 @@ def crc_ok(frame_id: int, data: bytes) -> bool:
 
 
 def seal(frame_id: int, data: bytearray) -> bytes:
-    """Write the CRC into ``data`` (byte 0, or bytes 0-1 little-endian) in place; return the payload."""
+    """Write the rule's CRC into a payload, in place.
+
+    Parameters
+    ----------
+    frame_id : int
+        The frame ID.
+    data : bytearray
+        The payload, Counter set; its Crc bytes (byte 0, or bytes 0-1 little-endian) are written.
+
+    Returns
+    -------
+    bytes
+        The sealed payload.
+    """
     crc = _crc_class(len(data))
     data[: crc.bytewidth()] = frame_crc(frame_id, data).to_bytes(crc.bytewidth(), "little")
     return bytes(data)
@@ -85,9 +136,19 @@ def _register_table(crc: type[CrcBase]) -> np.ndarray:
 
 
 def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
-    """:func:`frame_crc` of every row of an ``(n, L)`` uint8 array, vectorised over rows.
+    """:func:`frame_crc` of every row of an array of payloads, vectorised over rows.
 
-    Returns an ``(n,)`` array (uint8 for classic frames, uint16 for FD frames).
+    Parameters
+    ----------
+    frame_id : int
+        The frame ID of every row.
+    payloads : ndarray of uint8, shape (n, L)
+        One payload per row.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        uint8 for classic frames (L <= 8), uint16 for FD frames.
     """
     payloads = np.asarray(payloads, dtype=np.uint8)
     if payloads.ndim != 2:
@@ -107,7 +168,7 @@ def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
 
 
 def batch_stored_crc(payloads: np.ndarray) -> np.ndarray:
-    """The Crc every row carries (see :func:`stored_crc`), as uint8 or uint16."""
+    """:func:`stored_crc` of every row of an ``(n, L)`` uint8 array (uint8 or uint16, shape (n,))."""
     payloads = np.asarray(payloads, dtype=np.uint8)
     if _crc_class(payloads.shape[1]).bytewidth() == 1:
         return payloads[:, 0].copy()
@@ -115,7 +176,7 @@ def batch_stored_crc(payloads: np.ndarray) -> np.ndarray:
 
 
 def batch_crc_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
-    """Bool mask: rows whose stored Crc matches the rule."""
+    """:func:`crc_ok` of every row of an ``(n, L)`` uint8 array of payloads (bool, shape (n,))."""
     return batch_stored_crc(payloads) == batch_frame_crc(frame_id, payloads)
 
 
@@ -188,5 +249,16 @@ def check_counters(counters: np.ndarray, modulus: int, previous: int | None = No
 
 
 def upload_checksum(motion_codes: Sequence[int]) -> int:
-    """CRC-16/CCITT-FALSE over the motion codes, one byte each, in step order (SeqUploadCommit)."""
+    """SeqUploadCommit.Checksum of a sequence.
+
+    Parameters
+    ----------
+    motion_codes : sequence of int
+        The motion codes (0..15), in step order.
+
+    Returns
+    -------
+    int
+        CRC-16/CCITT-FALSE over the codes, one byte each.
+    """
     return Crc16CcittFalse.calc(bytes(motion_codes))

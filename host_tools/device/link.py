@@ -101,8 +101,25 @@ class CommandRejected(CommandError):
 class DeviceLink(can.Listener):
     """A client of one device on one bus (see the module docstring).
 
-    ``ack_timeout_s`` bounds every wait for a CommandAck; ``send_attempts`` bounds the
-    tries of a send that the bus refuses.
+    Parameters
+    ----------
+    bus : can.BusABC
+        The bus the device is on.
+    db : cantools.database.can.Database
+        The host's DBC.
+    ack_timeout_s : float
+        Wall time to wait for each CommandAck, s.
+    send_attempts : int
+        Tries of a send that the bus refuses, in all.
+    taps : iterable of callable
+        Called with every frame received or sent, in order, under one lock.
+
+    Attributes
+    ----------
+    observer : DeviceObserver
+        The device's clock and state timeline (``clock``, ``timeline``), fed by this link.
+    identity : Identity or None
+        The latest Identity frame.
     """
 
     def __init__(self, bus: can.BusABC, db, *, ack_timeout_s: float = ACK_TIMEOUT_S,
@@ -215,8 +232,19 @@ class DeviceLink(can.Listener):
     def wait_for(self, predicate: Callable[[], object], timeout_s: float, what: str):
         """Wait until ``predicate()`` is truthy (checked on every frame); return its value.
 
-        Raises ``CommandError`` "no WHAT within T s" on timeout, or naming the bus error
-        that stopped reception.
+        Parameters
+        ----------
+        predicate : callable
+            Called under the link's lock after every frame.
+        timeout_s : float
+            Wall time to wait, s.
+        what : str
+            What is waited for, for the message.
+
+        Raises
+        ------
+        CommandError
+            "no WHAT within T s" on timeout, or naming the bus error that stopped reception.
         """
         deadline = time.monotonic() + timeout_s
         with self._cond:
@@ -233,11 +261,27 @@ class DeviceLink(can.Listener):
 
     # ---- sending ---------------------------------------------------------------
     def send(self, name: str, signals: dict) -> tuple[int, int]:
-        """Encode, count, seal and send one host frame; return (frame_id, counter).
+        """Encode, count, seal and send one host frame.
 
         A send the bus refuses is tried ``send_attempts`` times in all (with a growing
-        pause); then ``CommandError``. The frame goes to the taps once it is sent, in
-        counter order.
+        pause). The frame goes to the taps once it is sent, in counter order.
+
+        Parameters
+        ----------
+        name : str
+            The host message (HostCommand, SeqUpload*, HostHeartbeat).
+        signals : dict
+            Its signals but Crc and Counter (physical values or choice names).
+
+        Returns
+        -------
+        tuple of int
+            (frame_id, counter) of the frame sent.
+
+        Raises
+        ------
+        CommandError
+            The bus refused it ``send_attempts`` times.
         """
         frame_id = self._ids[name]
         message = self._messages[frame_id]
@@ -266,7 +310,29 @@ class DeviceLink(can.Listener):
         return frame_id, counter
 
     def command(self, name: str, signals: dict, what: str) -> Ack:
-        """Send a command frame and wait for its CommandAck; raise unless ACCEPTED."""
+        """Send a command frame and wait for its CommandAck.
+
+        Parameters
+        ----------
+        name : str
+            HostCommand or a SeqUpload* message.
+        signals : dict
+            Its signals but Crc and Counter.
+        what : str
+            The command, for the messages.
+
+        Returns
+        -------
+        Ack
+            The accepting CommandAck (AckedId and AckedCounter of this frame).
+
+        Raises
+        ------
+        CommandRejected
+            The device answered REJECTED (its reason and step).
+        CommandError
+            No ack within ``ack_timeout_s``, or the bus failed.
+        """
         if name not in self._counters_synced:
             self.send(name, COUNTER_SYNC_FRAMES[name])
             self._counters_synced.add(name)
@@ -303,11 +369,23 @@ class DeviceLink(can.Listener):
             )
 
     def wait_state(self, states: Sequence[str], timeout_s: float, after: Ack | None = None) -> dict:
-        """Wait for a DeviceStatus whose State is one of ``states``; return its signals.
+        """Wait for a DeviceStatus whose State is one of ``states``.
 
-        With ``after``, only a status frame received after that CommandAck counts: the
-        device applies a command before it sends its next status, so that status
-        already shows the command's effect (a HOME just acked still shows IDLE before).
+        Parameters
+        ----------
+        states : sequence of str
+            State names (the DBC's value table).
+        timeout_s : float
+            Wall time to wait, s.
+        after : Ack, optional
+            Only a status frame received after that CommandAck counts: the device applies
+            a command before it sends its next status, so that status already shows the
+            command's effect (a HOME just acked still shows IDLE before).
+
+        Returns
+        -------
+        dict
+            The signals of that DeviceStatus (choices as names).
         """
         def reached():
             status = self.timeline.last_status
@@ -334,9 +412,17 @@ class DeviceLink(can.Listener):
         return str(choices.get(sequence_id, sequence_id))
 
     def upload(self, motion_codes: Sequence[int], start_attitude: str) -> None:
-        """SeqUploadBegin, one SeqUploadStep per motion, SeqUploadCommit with the checksum.
+        """Upload a sequence: SeqUploadBegin, one SeqUploadStep per motion, SeqUploadCommit.
 
-        Each frame waits for its CommandAck; a rejection names the step (RejectStep).
+        Each frame waits for its CommandAck (:meth:`command`); a rejection names the step
+        (RejectStep).
+
+        Parameters
+        ----------
+        motion_codes : sequence of int
+            The motion codes (0..15) in step order.
+        start_attitude : str
+            The attitude (A..D) the sequence starts from.
         """
         n = len(motion_codes)
         self.command("SeqUploadBegin", {"SequenceLength": n, "StartAttitude": start_attitude},

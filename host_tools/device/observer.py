@@ -140,7 +140,17 @@ class StateTimeline:
         self._fault_bits = dict.fromkeys(FAULT_SIGNALS, 0)
 
     def add_status(self, signals: dict, wall_s: float, device_s: float | None) -> None:
-        """One DeviceStatus, decoded with choices (State, Phase, Motion, ... as names)."""
+        """Add one DeviceStatus.
+
+        Parameters
+        ----------
+        signals : dict
+            Its signals, decoded with choices (State, Phase, Motion, ... as names).
+        wall_s : float
+            The frame's timestamp, s.
+        device_s : float or None
+            Device time of the latest IMU sample before it, s (None before any).
+        """
         state, phase = str(signals["State"]), str(signals["Phase"])
         motion = str(signals["Motion"]) if phase == "ROTATING" else None
         step = int(signals["StepIndex"])
@@ -249,6 +259,7 @@ class DeviceObserver:
         }
 
     def on_message(self, msg: can.Message) -> None:
+        """Take one frame (any ID); those of the observed messages that are intact are used."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         message = self._by_id.get(msg.arbitration_id)

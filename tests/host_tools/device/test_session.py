@@ -18,12 +18,15 @@ FAST = {"rate_dps": 90.0, "dwell_s": 0.2}
 
 @pytest.fixture
 def connect():
-    """``connect(channel, **session_kwargs) -> DeviceSession`` on an attached link; all closed after."""
+    """``connect(channel, attach=True, **session_kwargs) -> DeviceSession`` on a link (attached
+    unless asked not to); all closed after."""
     opened = []
 
-    def make(channel, **kwargs):
+    def make(channel, attach=True, **kwargs):
         bus = can.Bus(interface="virtual", channel=channel)
-        link = DeviceLink(bus, load_database(), ack_timeout_s=2.0).attach()
+        link = DeviceLink(bus, load_database(), ack_timeout_s=2.0)
+        if attach:
+            link.attach()
         opened.append((link, bus))
         return DeviceSession(link, timeout_s=5.0, **kwargs)
 
@@ -121,10 +124,11 @@ def test_traffic_stats_uses_the_links_observer(emulator, connect):
     """One observer per link: the report's clock and timeline are the link's, each
     DeviceStatus frame went into the timeline once."""
     channel, _ = emulator(speed=10.0, **FAST)
-    session = connect(channel)
+    session = connect(channel, attach=False)
     link = session.link
     stats = TrafficStats(link.db, observer=link.observer)
     link.taps.append(stats)
+    link.attach()                                      # both see every frame from the first
     session.prepare()
     session.watch(duration_s=1.0)
     link.close()

@@ -40,14 +40,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 Every run goes the product's whole way: the emulator in-process on a virtual bus,
 faster than real time, driven by the host's device client (identity, upload, START,
 heartbeat), recorded to a BLF log, decoded, and navigated by the strapdown model
-against the truth the emulator recorded (perfect initial alignment unless --align S;
-vertical channel held). Runs
-use the same seed and errors; at most two run at a time (one per core).
+against the truth the emulator recorded (DIR/SLUG.truth.npz, the `nav --truth` format;
+perfect initial alignment unless --align S; vertical channel held). Runs use the same
+seed and errors; at most two run at a time (one per core).
 Horizontal position error at 1 h, 8 h, 24 h and 72 h, as far as the duration reaches.
 
 examples:
   rins-host compare --errors config/navgrade.toml --duration 8h --plot compare.png
   rins-host compare --errors config/navgrade.toml --duration 24h --sequence OPT16 --sequence OPT8 --fd
+  rins-host compare --errors config/navgrade.toml --duration 8h --vehicle config/ship.toml --align 600
 """
 
 

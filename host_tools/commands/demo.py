@@ -55,12 +55,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_vehicle_and_align_arguments(parser)
     parser.epilog = """\
 writes to DIR: rins.blf and sins.blf (every CAN frame), rins.npz and sins.npz (decoded),
+rins.truth.npz and sins.truth.npz (the emulator's true trajectory, the `nav --truth` format),
 gimbal_angles.png, attitude_error.png, position_error.png, summary.md, summary.json.
 
 examples:
   rins-host demo
   rins-host demo --sequence OPT8 --duration 3h --fd --out /tmp/demo
   rins-host demo --sequence 'Az+ Dz-' --duration 2h      (a single-axis flip, for contrast)
+  rins-host demo --vehicle config/ship.toml --align 600  (a ship, aligning while moored)
 """
 
 

@@ -46,6 +46,7 @@ raising :class:`~host_tools.canbus.frames.LogReadError` after every frame is yie
 from __future__ import annotations
 
 import datetime
+import os
 import struct
 import zlib
 from collections.abc import Iterator
@@ -140,7 +141,9 @@ class BlfBlocks:
                         break
                     pos = found
                     continue
-                body = f.read(obj_size - OBJ_HEADER_BASE.size)
+                # never more than the file holds (a damaged size field may say 4 GiB)
+                available = os.fstat(f.fileno()).st_size - pos - OBJ_HEADER_BASE.size
+                body = f.read(max(0, min(obj_size - OBJ_HEADER_BASE.size, available)))
                 if len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4:
                     if (yield from self._wait()):
                         continue

@@ -27,6 +27,8 @@ FD = np.uint8(0x08)         # CAN FD frame (Message.is_fd)
 BRS = np.uint8(0x10)        # CAN FD bit-rate switch (Message.bitrate_switch)
 ESI = np.uint8(0x20)        # CAN FD error-state indicator (Message.error_state_indicator)
 RX = np.uint8(0x40)         # received, not sent (Message.is_rx)
+MAX_DATA_BYTES = 255        # data bytes kept per frame (a CAN_FD_MESSAGE_64 record's most); a longer
+                            # frame (a candump line can say anything) keeps its length, not its bytes
 
 _FLAG_ATTRIBUTES = ((EXTENDED, "is_extended_id"), (REMOTE, "is_remote_frame"), (ERROR, "is_error_frame"),
                     (FD, "is_fd"), (BRS, "bitrate_switch"), (ESI, "error_state_indicator"), (RX, "is_rx"))
@@ -75,7 +77,7 @@ class FrameBlock:
     flags: np.ndarray           # (n,) uint8, the bits EXTENDED .. RX
     dlc: np.ndarray             # (n,) int64, Message.dlc
     length: np.ndarray          # (n,) int64, len(Message.data)
-    payload: np.ndarray         # (n, W) uint8, data zero-padded to W = max(length)
+    payload: np.ndarray         # (n, W) uint8, data zero-padded to W = max(length) (at most MAX_DATA_BYTES)
 
     def __len__(self) -> int:
         return len(self.timestamp_s)
@@ -91,12 +93,13 @@ class FrameBlock:
         messages = list(messages)
         n = len(messages)
         lengths = np.fromiter((len(m.data) for m in messages), np.int64, n)
-        width = int(lengths.max()) if n else 0
+        kept = np.minimum(lengths, MAX_DATA_BYTES)
+        width = int(kept.max()) if n else 0
         payload = np.zeros((n, width), np.uint8)
         if n and width:
-            flat = np.frombuffer(b"".join(bytes(m.data) for m in messages), np.uint8)
-            rows = np.repeat(np.arange(n), lengths)
-            cols = np.arange(flat.size) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+            flat = np.frombuffer(b"".join(bytes(m.data[:MAX_DATA_BYTES]) for m in messages), np.uint8)
+            rows = np.repeat(np.arange(n), kept)
+            cols = np.arange(flat.size) - np.repeat(np.cumsum(kept) - kept, kept)
             payload[rows, cols] = flat
         flags = np.zeros(n, np.uint8)
         for bit, attribute in _FLAG_ATTRIBUTES:
@@ -110,7 +113,7 @@ class FrameBlock:
         return (self.flags & bit) != 0
 
     def data(self, i: int) -> bytes:
-        """The data bytes of frame ``i``."""
+        """The data bytes of frame ``i`` (the first MAX_DATA_BYTES of a longer one)."""
         return self.payload[i, : self.length[i]].tobytes()
 
     def messages(self) -> list:
@@ -123,9 +126,9 @@ class FrameBlock:
                                                      self.flags.tolist(), self.dlc.tolist()))]
 
     def take(self, index: np.ndarray) -> FrameBlock:
-        """The frames at ``index`` (a bool mask or indices), payload narrowed to their widest."""
+        """The frames at ``index`` (a bool mask, indices or a slice), payload narrowed to their widest."""
         length = self.length[index]
-        width = int(length.max()) if length.size else 0
+        width = min(int(length.max()), MAX_DATA_BYTES) if length.size else 0
         return FrameBlock(self.timestamp_s[index], self.arbitration_id[index], self.flags[index],
                           self.dlc[index], length, self.payload[index, :width])
 

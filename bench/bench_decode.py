@@ -11,7 +11,7 @@ Logs are synthetic classic IMU streams at 200 Hz (4 frames a sample, ImuSync eve
 samples), written by python-can's own writers (the 10-minute ones through the host's
 LogRecorder). The 24-hour BLF (70 million frames) is written by ``write_blf_fast``,
 numpy building the very bytes python-can's BLFWriter writes (checked byte for byte on a
-short log below), because python-can's writer would take most of an hour for it.
+short log below), because python-can's writer needs a ``can.Message`` for each of them.
 Prints figures only; nothing here asserts a speed. The machine is shared: the load
 average is printed beside the figures.
 """

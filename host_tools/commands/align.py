@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import math
 
+from host_tools.commands.nav import read_input
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import METHODS, align, alignment_report, report_lines
-from host_tools.nav.inputs import load_stream
 from host_tools.nav.strapdown import Truth, load_truth
 
 NAME = "align"
@@ -45,7 +45,7 @@ def run(args) -> int:
         raise UsageError(f"--static {args.static}: must be a number of seconds > 0")
     errors = load_error_config(args.errors)
     truth = load_truth(args.truth) if args.truth else Truth.static(errors.site)
-    stream = load_stream(args.input)
+    stream = read_input(args.input)
     lat0 = float(truth.at([0.0])[0][0])
     alignment = align(stream, args.static, args.method, lat0, errors.site.height_m, errors)
     report = alignment_report(alignment, truth, errors if args.errors else None,

@@ -174,7 +174,7 @@ class Reduction:
     """Reduced results of R runs, fed output sample by output sample (constant memory).
 
     Per run: horizontal error (m) and its east/north components at each mark (the output
-    sample at or after it, as ``nav.report.error_at``), the maximum over all output samples,
+    sample at or after it, as ``NavErrors.horizontal_error_at_m``), the maximum over all output samples,
     and the horizontal error at ``band_times_s``.
     """
 

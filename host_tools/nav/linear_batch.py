@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from host_tools.earth import dcm_body_to_nav, normal_gravity, omega_ie_n
+from host_tools.earth import dcm_body_to_nav_deg, normal_gravity, omega_ie_n
 from host_tools.nav._numba_kernels import error_forcing_basis_chunk
 from host_tools.nav.inputs import output_every_samples, sample_time_s
 from host_tools.nav.linear import N_STATES, ErrorPropagator, linear_system_matrix
@@ -59,7 +59,7 @@ class LinearBasis:
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         self.output_every = output_every_samples(rate_hz, output_interval_s)
-        self.C_b_n = dcm_body_to_nav(site.heading_deg, site.pitch_deg, site.roll_deg)
+        self.C_b_n = dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg)
         self.omega_ie_n = omega_ie_n(site.latitude_rad)
         self.f_n = np.array([0.0, 0.0, float(normal_gravity(site.latitude_rad, site.height_m))])
         self.propagator = ErrorPropagator(linear_system_matrix(site.latitude_rad, site.height_m),

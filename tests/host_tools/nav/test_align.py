@@ -15,11 +15,14 @@ import pytest
 
 from firmware_sim.config import config_from_dict
 from host_tools.cli import main
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import align, attitude_errors, floor_errors
 from host_tools.nav.inputs import stream_from_arrays
 from host_tools.nav.strapdown import Truth
 from tests.helpers.imu_source import OPT16, decoded_arrays, host_errors, simulated_chunks
+
+HOST_DBC = dbc_version_text(load_database())
 
 WINDOW_S = 600.0
 RATE_HZ = 100
@@ -45,7 +48,7 @@ def rotating():
 
 
 def _errors_and_floor(errors, arrays, method):
-    stream = stream_from_arrays(arrays)
+    stream = stream_from_arrays(arrays, host_dbc_version=HOST_DBC)
     truth = Truth.static(errors.site)
     result = align(stream, WINDOW_S, method, errors.site.latitude_rad, errors=errors)
     floor = floor_errors(errors, truth, result.time_s, stream.outer_deg[0], stream.inner_deg[0],
@@ -119,14 +122,14 @@ def test_nav_starts_from_the_alignment(tmp_path, capsys, fixed):
 
 def test_a_window_longer_than_the_log_and_a_moving_start_are_refused(fixed):
     errors, arrays = fixed
-    stream = stream_from_arrays(arrays)
+    stream = stream_from_arrays(arrays, host_dbc_version=HOST_DBC)
     with pytest.raises(UsageError, match=r"alignment window 700 s is longer than the log \(620.000 s"):
         align(stream, 700.0, "kalman", errors.site.latitude_rad)
     tables = dict(TABLES, vehicle={"motion": "profile", "speed_mps": 8.0,
                                    "legs": [{"duration_s": 100.0, "turn_rate_dps": 2.0}]})
     _, moving = _stream_arrays(None, 70.0, tables)
-    with pytest.raises(UsageError, match=r"no static data at the start: the body turns at 71\d\d deg/h"):
-        align(stream_from_arrays(moving), 60.0, "analytic", errors.site.latitude_rad)
+    with pytest.raises(UsageError, match=r"no static data at the start: the velocity changes by \d+\.\d m/s in the first 60 s"):
+        align(stream_from_arrays(moving, host_dbc_version=HOST_DBC), 60.0, "analytic", errors.site.latitude_rad)
 
 
 @pytest.mark.parametrize("argv, message", [

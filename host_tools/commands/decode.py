@@ -64,18 +64,27 @@ def _stop_following(event: threading.Event):
 def run(args) -> int:
     from pathlib import Path
 
-    from host_tools.canbus.imports import import_can_without_mf4
-
-    if Path(args.log).suffix.lower() != ".mf4":
-        import_can_without_mf4()   # cantools imports python-can; this log needs no asammdf or pandas
+    from host_tools.canbus.blocks import VECTORISED
     from host_tools.canbus.follow import Follow
+    from host_tools.canbus.imports import import_can_without_mf4
+    from host_tools.contract.compiled import compiled_dbc
     from host_tools.contract.dbc import load_user_database
     from host_tools.exceptions import UsageError
     from host_tools.traffic.decode.decoder import decode_log
 
+    suffix = Path(args.log).suffix.lower()
+
+    def load(path):
+        """cantools (and python-can under it) only for a DBC not compiled yet; no mf4 support unless needed."""
+        if suffix != ".mf4":
+            import_can_without_mf4()
+        return load_user_database(path)
+
+    if suffix != ".mf4" and suffix not in VECTORISED:
+        import_can_without_mf4()   # python-can's reader reads this log: without asammdf and pandas
     if not args.idle > 0:
         raise UsageError(f"--idle {args.idle}: must be > 0")
-    db = load_user_database(args.dbc)
+    db = compiled_dbc(args.dbc, load)
     follow = Follow(idle_s=args.idle) if args.follow else None
     with _stop_following(follow.stop if follow else threading.Event()):
         summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu, follow=follow)

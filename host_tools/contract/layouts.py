@@ -20,11 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from cantools.database.conversion import (
-    BaseConversion,
-    IdentityConversion,
-    LinearIntegerConversion,
-)
 
 _U64 = np.uint64
 
@@ -45,6 +40,9 @@ class SignalLayout:
 
     @classmethod
     def from_cantools(cls, signal) -> SignalLayout:
+        # imported here: cantools imports python-can (see host_tools.contract.compiled)
+        from cantools.database.conversion import BaseConversion, IdentityConversion, LinearIntegerConversion
+
         conversion = BaseConversion.factory(signal.scale, signal.offset, None, signal.is_float)
         if isinstance(conversion, IdentityConversion):
             scaling = "identity"

@@ -47,9 +47,10 @@ import numpy as np
 from host_tools.canbus.blocks import open_log
 from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import ERROR, EXTENDED, Damage, FrameBlock, LogReadError, concatenate
-from host_tools.contract.dbc import load_database
+from host_tools.contract.compiled import CompiledDbc, compiled_dbc
+from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database
 from host_tools.contract.e2e import batch_crc_ok, check_counters
-from host_tools.contract.layouts import MessageLayout, database_layouts
+from host_tools.contract.layouts import MessageLayout
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.traffic.decode.counters import NO_SYNC, SYNC_WINDOW_SAMPLES, full_counters, not_stale
 from host_tools.traffic.decode.imu import IMU_FORMATS, IMU_MESSAGES, ImuAssembler, gap_table
@@ -137,9 +138,10 @@ class LogDecoder:
     """Decodes one log to the spool; ``decode_log`` drives it and writes the output."""
 
     def __init__(self, db, source_log: str, spool: Spool, keep_imu_messages: bool = True):
+        db = _compiled(db)
         extended = {m.frame_id for m in db.messages if m.is_extended_frame}
         self.layouts = {frame_id | EXTENDED_KEY if frame_id in extended else frame_id: layout
-                        for frame_id, layout in database_layouts(db).items()}
+                        for frame_id, layout in db.layouts.items()}
         self.by_name = {layout.name: layout for layout in self.layouts.values()}
         self.spool = spool
         self.keep_imu_messages = keep_imu_messages
@@ -391,6 +393,7 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
     if not out_path.parent.is_dir():
         raise UsageError(f"{out_path.parent}: no such directory")
     reader = open_log(log_path, follow=follow, python_can=python_can)
+    db = _compiled(db)
     try:
         spool_dir = tempfile.TemporaryDirectory(dir=out_path.parent, prefix=f".{out_path.name}.")
     except OSError as exc:
@@ -436,6 +439,11 @@ def _scalars(db, summary: DecodeSummary, gaps) -> dict[str, np.ndarray]:
     return out
 
 
+def _compiled(db) -> CompiledDbc:
+    """A cantools database or an already compiled one, compiled (see ``contract.compiled``)."""
+    return db if isinstance(db, CompiledDbc) else CompiledDbc.from_database(db)
+
+
 def _joined(pieces: list[tuple[FrameBlock, np.ndarray]]) -> tuple[FrameBlock, np.ndarray]:
     """One block (and its frame indices) of the pieces of a chunk."""
     if len(pieces) == 1:
@@ -449,7 +457,7 @@ def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:
     Unlike ``rins-host decode`` the whole result is held in memory; a log that stops
     early raises ``CommandError`` naming where (use ``rins-host decode`` to keep what was read).
     """
-    db = load_database() if db is None else db
+    db = compiled_dbc(DEFAULT_DBC_PATH, load_database) if db is None else db
     with tempfile.TemporaryDirectory(prefix="rins-decode-") as tmp:
         out = Path(tmp) / "decoded.npz"
         summary = decode_log(log_path, out, db)

@@ -358,7 +358,9 @@ def dask_client(scheduler: str | None, workers: int | None):
             except TimeoutError:
                 raise UsageError(f"--scheduler {scheduler}: the scheduler has no workers") from None
             n = len(client.nthreads())
-            yield client, f"dask: scheduler {scheduler}, {n} worker(s); dashboard {client.dashboard_link or 'none'}"
+            served = "dashboard" in client.scheduler_info().get("services", {})
+            yield client, (f"dask: scheduler {scheduler}, {n} worker(s); "
+                           f"dashboard {client.dashboard_link if served else 'none'}")
         finally:
             client.close()
         return

@@ -5,9 +5,11 @@ included) on the same study with ``--workers 1`` and ``--workers 2``, for the st
 and the linear model, in fresh output folders. Prints per case: the wall time of the
 whole command, the compute phase the command reports (first task submitted to last
 result stored), runs per core-second (runs / (wall x workers), for the whole command and
-for the compute phase), and the 1 -> 2 worker speed-up of each (the issue's target:
-at least 1.7x). The machine is shared: figures move from run to run; the ratios come
-from the same invocation.
+for the compute phase), the CPU seconds all its processes used (``getrusage`` of the
+reaped children: the command, its workers) and runs per CPU-second, and the 1 -> 2
+worker speed-up of each (the issue's target: at least 1.7x). The machine is shared: when
+other processes hold the cores, two workers get no more CPU than one and the speed-up
+shows it, while runs per CPU-second stay; the ratios come from the same invocation.
 
     .venv/bin/python bench/bench_montecarlo.py                    # defaults below
     .venv/bin/python bench/bench_montecarlo.py --runs 8 --duration 1h
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,19 +30,22 @@ REPO = Path(__file__).resolve().parent.parent
 STAT = REPO / "config" / "navgrade_stat.toml"
 
 
-def run_study(model: str, workers: int, args, out: Path) -> tuple[float, float]:
-    """(wall s of the command, compute s it reports)."""
+def run_study(model: str, workers: int, args, out: Path) -> tuple[float, float, float]:
+    """(wall s of the command, compute s it reports, CPU s of all its processes)."""
     argv = [sys.executable, "-m", "host_tools.cli", "montecarlo", "--errors", str(STAT), "--sequence", "OPT16",
             "--runs", str(args.runs if model == "strapdown" else args.linear_runs),
             "--duration", args.duration if model == "strapdown" else args.linear_duration,
             "--imu-rate", str(args.imu_rate), "--model", model, "--workers", str(workers), "--out", str(out)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     result = subprocess.run(argv, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if result.returncode != 0:
         sys.exit(f"montecarlo failed: {result.stderr.strip().splitlines()[-1]}")
     compute = float(re.search(r"computed \d+ tasks in ([0-9.]+) s", result.stderr).group(1))
-    return wall, compute
+    return wall, compute, cpu
 
 
 def main() -> int:
@@ -57,11 +63,12 @@ def main() -> int:
             total_runs = 2 * (args.runs if model == "strapdown" else args.linear_runs)
             figures = {}
             for workers in (1, 2):
-                wall, compute = run_study(model, workers, args, Path(tmp) / f"{model}{workers}")
+                wall, compute, cpu = run_study(model, workers, args, Path(tmp) / f"{model}{workers}")
                 figures[workers] = (wall, compute)
-                print(f"  {model:9} {workers} worker(s): command {wall:6.1f} s, compute {compute:6.1f} s; "
-                      f"runs per core-second {total_runs / (wall * workers):8.2f} (command), "
-                      f"{total_runs / (compute * workers):8.2f} (compute)", flush=True)
+                print(f"  {model:9} {workers} worker(s): command {wall:6.1f} s, compute {compute:6.1f} s, "
+                      f"CPU {cpu:6.1f} s; runs per core-second {total_runs / (wall * workers):8.2f} (command), "
+                      f"{total_runs / (compute * workers):8.2f} (compute); runs per CPU-second "
+                      f"{total_runs / cpu:8.2f}", flush=True)
             (w1, c1), (w2, c2) = figures[1], figures[2]
             print(f"  {model:9} speed-up 1 -> 2 workers: command {w1 / w2:.2f}x, compute {c1 / c2:.2f}x "
                   f"(target 1.7x)")

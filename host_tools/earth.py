@@ -102,7 +102,7 @@ def rotation_z(angle_rad) -> np.ndarray:
     return _elementary_rotation(angle_rad, 0, 1)
 
 
-def dcm_body_to_nav(heading_deg, pitch_deg, roll_deg) -> np.ndarray:
+def dcm_body_to_nav_deg(heading_deg, pitch_deg, roll_deg) -> np.ndarray:
     """C_b^n for ENU navigation and right-forward-up body axes.
 
     Heading: the body's forward (y) axis from north, clockwise; pitch: nose up about
@@ -116,7 +116,7 @@ def dcm_body_to_nav(heading_deg, pitch_deg, roll_deg) -> np.ndarray:
 
 def hpr_from_dcm_deg(C_b_n) -> np.ndarray:
     """(heading, pitch, roll) in deg of C_b^n = Rz(-heading) Rx(pitch) Ry(roll) (inverse of
-    :func:`dcm_body_to_nav`; heading in [-180, 180), pitch in [-90, 90]); vectorised (..., 3)."""
+    :func:`dcm_body_to_nav_deg`; heading in [-180, 180), pitch in [-90, 90]); vectorised (..., 3)."""
     from scipy.spatial.transform import Rotation
     C = np.asarray(C_b_n, dtype=float)
     zxy = Rotation.from_matrix(C.reshape(-1, 3, 3)).as_euler("ZXY", degrees=True)

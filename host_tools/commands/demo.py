@@ -11,21 +11,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import shlex
 import time
 from pathlib import Path
 
 import numpy as np
 
+from host_tools.commands.validate import executed_verdict
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.earth import NMI_M
 from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
 from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
-from host_tools.nav.report import error_at
-from host_tools.sequences.conditions import validate_text
+from host_tools.nav.report import metres_and_nmi as _m
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "demo"
@@ -97,22 +96,18 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
     executed = rins.executed_period()
     rate_dps = rins.measured_rate_dps() or config.gimbal.rate_dps
     dwell_s = rins.measured_dwell_s() or config.gimbal.dwell_s
-    check = validate_text(executed, rate_dps, dwell_s, latitude_deg=config.site.latitude_deg)
-    conditions = {
-        "attitude": bool(check.attitude_ok.all()),
-        "dwell": bool(check.dwell_ok),
-        "velocity": bool(check.velocity_ok.all()),
-        "position": bool(check.position_ok.all()),
-    }
+    check = executed_verdict(executed, rate_dps, dwell_s, args.errors)   # what rins-host validate says
+    failed = {f["condition"] for f in check["failed"]}
+    conditions = {"attitude": "attitude" not in failed, "dwell": "dwell" not in failed}
     nav = {}
     for key, r in (("sins", sins), ("rins", rins)):
         nav[key] = {
             "label": r.case.label,
             "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
             "final_horizontal_error_m": float(r.nav.horizontal_m[-1]),
-            "horizontal_error_at_1h_m": error_at(r.nav, 1.0),
-            "max_tilt_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, :2]).max()) * 3600),
-            "max_heading_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, 2]).max()) * 3600),
+            "horizontal_error_at_1h_m": r.nav.horizontal_error_at_m(1.0),
+            "max_tilt_error_arcsec": r.nav.max_tilt_error_arcsec(),
+            "max_heading_error_arcsec": r.nav.max_heading_error_arcsec(),
             "imu_gaps": r.imu_gaps, "frames": r.frames, "wall_s": r.wall_s,
             "notes": r.nav.notes,
             "alignment": alignment_summary(r),
@@ -125,7 +120,7 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
         "measured_rate_dps": rate_dps,
         "measured_dwell_s": dwell_s,
         "conditions": conditions,
-        "meets_conditions_1_to_3": bool(check.meets_conditions_1_to_3),
+        "validate": check,
         "duration_s": duration_s,
         "imu": {"format": "fd" if args.fd else "classic", "rate_hz": config.imu.rate_hz},
         "errors_file": str(args.errors),
@@ -159,18 +154,13 @@ def _figures(out: Path, rins, sins) -> list[Path]:
     return paths
 
 
-def _m(value: float) -> str:
-    return "-" if math.isnan(value) else f"{value:,.1f} m ({value / NMI_M:.3f} nmi)"
-
-
 def _arcsec3(report: dict) -> str:
     e = report["error_arcsec"]
     return f"{e['roll']:.1f}, {e['pitch']:.1f}, {e['heading']:.1f} arcsec"
 
 
 def _markdown(s: dict) -> str:
-    c, sins, rins = s["conditions"], s["navigation"]["sins"], s["navigation"]["rins"]
-    yes = {True: "met", False: "NOT met"}
+    sins, rins = s["navigation"]["sins"], s["navigation"]["rins"]
     lines = [
         "# RINS demo summary", "",
         f"- emulated: {format_duration(s['duration_s'])} of device time, {s['imu']['format']} CAN, "
@@ -181,8 +171,8 @@ def _markdown(s: dict) -> str:
         f"- sequence executed (first period, from DeviceStatus): `{s['sequence_executed']}` "
         f"({s['motions_reported']} motions reported in all; measured rate {s['measured_rate_dps']:.2f} deg/s, "
         f"dwell {s['measured_dwell_s']:.2f} s)",
-        f"- optimal conditions for the executed sequence: attitude (1) {yes[c['attitude']]}, "
-        f"dwell (2) {yes[c['dwell']]}, velocity (3) {yes[c['velocity']]}, position (4) {yes[c['position']]}",
+        f"- the executed sequence, as `{shlex.join(['rins-host', *s['validate']['validate_argv']])}` judges it: "
+        f"{s['validate']['verdict_line']}; {s['validate']['graded_line']}",
         "",
         "| strapdown navigation | SINS (fixed at A) | RINS |",
         "|---|---|---|",

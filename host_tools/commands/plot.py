@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from host_tools.earth import G0_MPS2, dcm_body_to_nav, dcm_platform_to_body, normal_gravity, omega_ie_n
+from host_tools.commands.nav import read_decoded
+from host_tools.contract.dbc import dbc_version_text, load_database
+from host_tools.earth import G0_MPS2, dcm_body_to_nav_deg, dcm_platform_to_body, normal_gravity, omega_ie_n
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav.error_forcing import gimbal_rotation_p
-from host_tools.nav.inputs import load_decoded, stream_from_arrays
+from host_tools.nav.inputs import stream_from_arrays
 
 NAME = "plot"
 HELP = "plot the raw IMU (deg/h, ug, after removing earth rate, gimbal rate and gravity), gimbal angles, device state"
@@ -46,7 +48,7 @@ def residual_rates(stream, site):
     d_outer = np.diff(outer, prepend=outer[0])
     d_inner = np.diff(inner, prepend=inner[0])
     gimbal = gimbal_rotation_p(d_outer, d_inner, inner - 0.5 * d_inner)
-    C_b_n = dcm_body_to_nav(site.heading_deg, site.pitch_deg, site.roll_deg)
+    C_b_n = dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg)
     C_p_n = C_b_n @ dcm_platform_to_body(outer - 0.5 * d_outer, inner - 0.5 * d_inner)
     w_p = np.einsum("kji,j->ki", C_p_n, omega_ie_n(site.latitude_rad))
     f_p = np.einsum("kji,j->ki", C_p_n, [0.0, 0.0, float(normal_gravity(site.latitude_rad, site.height_m))])
@@ -64,8 +66,9 @@ def run(args) -> int:
     if not args.output.endswith(".png"):
         raise UsageError(f"--output {args.output}: must be a .png file")
     site = load_error_config(args.errors).site
-    data = load_decoded(args.input)
-    stream = stream_from_arrays(data, args.input)
+    db = load_database()
+    data = read_decoded(args.input, db)
+    stream = stream_from_arrays(data, args.input, host_dbc_version=dbc_version_text(db))
     time_s, gyro, accel = residual_rates(stream, site)
     size = max(1, len(time_s) // PLOT_POINTS)
     state = None

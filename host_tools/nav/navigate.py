@@ -62,3 +62,18 @@ def navigate(chunks, rate_hz: float, models, *, truth=None, errors=None, output_
             bar.update(int(chunk.real.sum()))
     start_s = float(sample_time_s(first.sample_counter[0], rate_hz))
     return [NavErrors.concatenate(r.model, out, list(r.notes), gaps, start_s) for r, out in zip(runners, parts)]
+
+
+def run_strapdown(chunks, rate_hz: float, truth, **kwargs) -> NavErrors:
+    """The strapdown model alone on an iterable of ImuChunk (see :func:`navigate`)."""
+    return navigate(chunks, rate_hz, ["strapdown"], truth=truth, **kwargs)[0]
+
+
+def run_linear(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
+    """The linear model alone on an iterable of ImuChunk (see :func:`navigate`)."""
+    return navigate(chunks, rate_hz, ["linear"], errors=errors, **kwargs)[0]
+
+
+def run_simplified(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
+    """The simplified model alone on an iterable of ImuChunk (see :func:`navigate`)."""
+    return navigate(chunks, rate_hz, ["simplified"], errors=errors, **kwargs)[0]

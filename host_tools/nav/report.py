@@ -27,6 +27,16 @@ _CSV_COLUMNS = ("time_s", "phi_e_rad", "phi_n_rad", "phi_u_rad", "dvel_e_mps", "
                 "dvel_u_mps", "dpos_e_m", "dpos_n_m", "horizontal_m", "heading_error_deg")
 
 
+def metres_and_nmi(value_m: float) -> str:
+    """A distance as "1,234.5 m (0.667 nmi)"; "-" for nan (a mark the run did not reach)."""
+    return "-" if math.isnan(value_m) else f"{value_m:,.1f} m ({value_m / NMI_M:.3f} nmi)"
+
+
+def nmi_and_metres(value_m: float) -> str:
+    """A distance as "0.667 nmi (1,235 m)"; "-" for nan."""
+    return "-" if math.isnan(value_m) else f"{value_m / NMI_M:.3f} nmi ({value_m:,.0f} m)"
+
+
 def _model_lines(r: NavErrors) -> list[str]:
     if len(r.time_s) == 0:
         return [f"{r.model}: no output sample (run shorter than one output interval)"]
@@ -49,13 +59,6 @@ def _model_lines(r: NavErrors) -> list[str]:
 TABLE_MARKS_H = (1.0, 8.0, 24.0, 72.0)
 
 
-def error_at(result: NavErrors, hours: float) -> float:
-    """Horizontal position error ``hours`` after the navigation started (the output sample at or
-    just before it, within 1 s), m; nan if the run is shorter."""
-    i = int(np.searchsorted(result.elapsed_s, hours * 3600.0 - 1.0))
-    return float(result.horizontal_m[i]) if i < len(result.time_s) else math.nan
-
-
 def table_marks_h(duration_s: float) -> list[float]:
     """The marks of :data:`TABLE_MARKS_H` a run of ``duration_s`` reaches (else its end)."""
     return [h for h in TABLE_MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
@@ -64,14 +67,11 @@ def table_marks_h(duration_s: float) -> list[float]:
 def error_table_lines(rows: list[tuple[str, NavErrors, int]], marks_h: list[float], title: str) -> list[str]:
     """The Markdown table of ``compare`` and multi-input ``nav``: horizontal position error in nmi (m)
     per run at each mark, the maximum and the IMU gaps; ``rows`` are (label, result, gaps)."""
-    def cell(m: float) -> str:
-        return "-" if math.isnan(m) else f"{m / NMI_M:.3f} nmi ({m:,.0f} m)"
-
     header = ["run"] + [f"{h:g} h" for h in marks_h] + ["max", "IMU gaps"]
     lines = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for label, result, gaps in rows:
         peak = float(result.horizontal_m.max()) if len(result.time_s) else math.nan
-        cells = [label] + [cell(error_at(result, h)) for h in marks_h] + [cell(peak), str(gaps)]
+        cells = [label] + [nmi_and_metres(result.horizontal_error_at_m(h)) for h in marks_h] + [nmi_and_metres(peak), str(gaps)]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 

@@ -9,17 +9,22 @@ theoretical floor of a fixed IMU (alignment-notes.md) is the expected answer.
 from __future__ import annotations
 
 import json
+import tomllib
 
 import numpy as np
 import pytest
 
 from firmware_sim.config import config_from_dict
+from firmware_sim.vehicle import VehicleMotion
 from host_tools.cli import main
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import align, attitude_errors, floor_errors
 from host_tools.nav.inputs import stream_from_arrays
 from host_tools.nav.strapdown import Truth
 from tests.helpers.imu_source import OPT16, decoded_arrays, host_errors, simulated_chunks
+
+HOST_DBC = dbc_version_text(load_database())
 
 WINDOW_S = 600.0
 RATE_HZ = 100
@@ -45,7 +50,7 @@ def rotating():
 
 
 def _errors_and_floor(errors, arrays, method):
-    stream = stream_from_arrays(arrays)
+    stream = stream_from_arrays(arrays, host_dbc_version=HOST_DBC)
     truth = Truth.static(errors.site)
     result = align(stream, WINDOW_S, method, errors.site.latitude_rad, errors=errors)
     floor = floor_errors(errors, truth, result.time_s, stream.outer_deg[0], stream.inner_deg[0],
@@ -119,14 +124,14 @@ def test_nav_starts_from_the_alignment(tmp_path, capsys, fixed):
 
 def test_a_window_longer_than_the_log_and_a_moving_start_are_refused(fixed):
     errors, arrays = fixed
-    stream = stream_from_arrays(arrays)
+    stream = stream_from_arrays(arrays, host_dbc_version=HOST_DBC)
     with pytest.raises(UsageError, match=r"alignment window 700 s is longer than the log \(620.000 s"):
         align(stream, 700.0, "kalman", errors.site.latitude_rad)
     tables = dict(TABLES, vehicle={"motion": "profile", "speed_mps": 8.0,
                                    "legs": [{"duration_s": 100.0, "turn_rate_dps": 2.0}]})
     _, moving = _stream_arrays(None, 70.0, tables)
-    with pytest.raises(UsageError, match=r"no static data at the start: the body turns at 71\d\d deg/h"):
-        align(stream_from_arrays(moving), 60.0, "analytic", errors.site.latitude_rad)
+    with pytest.raises(UsageError, match=r"no static data at the start: the velocity changes by \d+\.\d m/s in the first 60 s"):
+        align(stream_from_arrays(moving, host_dbc_version=HOST_DBC), 60.0, "analytic", errors.site.latitude_rad)
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -144,3 +149,28 @@ def test_bad_alignment_input_is_one_line_exit_2(tmp_path, capsys, fixed, argv, m
     err = capsys.readouterr().err
     assert status == 2
     assert message in err and err.count("\n") == 1
+
+
+def test_on_a_swaying_moored_base_rotation_still_beats_the_fixed_heading(dbc_path):
+    """config/ship.toml's moored start (roll 5, pitch 2, yaw 1 deg, heave 0.5 m): the analytic
+    alignment works in the inertial frame, the Kalman filter on top; biases only."""
+    ship = (dbc_path.parent.parent / "config" / "ship.toml").read_text()
+    tables = dict(TABLES, site={}, vehicle=tomllib.loads(ship)["vehicle"])
+    cfg = config_from_dict(tables)
+    errors = host_errors(cfg)
+    rows = VehicleMotion(cfg.vehicle, cfg.site).truth(np.arange(0.0, 620.0))
+    truth = Truth(rows["time_s"], np.radians(rows["latitude_deg"]), np.radians(rows["longitude_deg"]),
+                  rows["height_m"], rows["velocity_enu_mps"],
+                  np.stack([rows["heading_deg"], rows["pitch_deg"], rows["roll_deg"]], -1))
+    heading = {}
+    for name, sequence in (("fixed", None), ("OPT16", OPT16)):
+        stream = stream_from_arrays(decoded_arrays(simulated_chunks(cfg, sequence, 610.0, seed=1), RATE_HZ),
+                                    host_dbc_version=HOST_DBC)
+        result = align(stream, WINDOW_S, "kalman", errors.site.latitude_rad, errors=errors)
+        assert "swaying base" in result.notes[0]
+        err = attitude_errors(result, truth)
+        heading[name] = err["heading"]
+        assert abs(err["roll"]) < 1.0 and abs(err["pitch"]) < 1.0        # the sway itself is tracked
+    print(f"\nmoored, swaying: Kalman heading error fixed {heading['fixed']:.2f}, OPT16 {heading['OPT16']:.2f} arcsec")
+    assert abs(heading["fixed"]) > 100.0
+    assert abs(heading["OPT16"]) < 0.1 * abs(heading["fixed"])

@@ -44,7 +44,6 @@ flushed to the operating system at least every ``flush_interval_s``):
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import struct
@@ -56,54 +55,18 @@ import can
 from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
 from can.io.logger import BaseRotatingLogger, SizedRotatingLogger
 
+from host_tools.canbus.formats import (
+    CRASH_SAFE_SUFFIXES,
+    ROTATING_SUFFIXES,
+    TEXT_SUFFIXES,
+    log_suffix,
+    read_suffix,
+)
+from host_tools.canbus.frames import LogReadError
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
 
-TEXT_SUFFIXES = (".asc", ".log", ".csv", ".trc")
-CRASH_SAFE_SUFFIXES = (".asc", ".blf", ".log", ".csv")
-HAS_MF4 = importlib.util.find_spec("asammdf") is not None
-SUPPORTED_SUFFIXES = CRASH_SAFE_SUFFIXES + ((".mf4",) if HAS_MF4 else ())   # written by record and run
-COMPRESSED_SUFFIXES = tuple(f"{s}.gz" for s in (".asc", ".csv", ".log", ".trc"))
-READ_SUFFIXES = SUPPORTED_SUFFIXES + (".db", ".trc") + COMPRESSED_SUFFIXES
-ROTATING_SUFFIXES = (".asc", ".blf", ".csv", ".log")   # python-can's SizedRotatingLogger's formats, .txt aside
-#: What a format loses of this product's frames (python-can 4.6.1, measured round trips).
-FORMAT_LOSSES = {
-    ".asc": "nothing (timestamps relative to the start of the measurement)",
-    ".blf": "nothing (timestamps relative to the start of the measurement)",
-    ".log": "nothing",
-    ".csv": "the FD and bit-rate-switch flags (lengths kept, so decoding is unaffected)",
-    ".mf4": "nothing, but it is written only when the recording stops (not crash-safe)",
-    ".db": "the FD and bit-rate-switch flags (lengths kept)",
-    ".trc": "python-can's writer drops CAN FD and remote frames; reading keeps what the file has",
-}
 _ROTATED = re.compile(r"_\d{4}-\d{2}-\d{2}T\d{6}_#(\d+)$")
-
-
-class LogReadError(Exception):
-    """A log could not be read to its end.
-
-    ``frame_index``: index of the first frame that could not be read (= the number of
-    frames read before it); ``time_s``: timestamp of the last frame read, None when
-    none was; ``reason``: what was wrong, one line.
-    """
-
-    def __init__(self, frame_index: int, time_s: float | None, reason: str):
-        self.frame_index = frame_index
-        self.time_s = time_s
-        self.reason = reason
-        at = "" if time_s is None else f" (t={time_s:.6f} s)"
-        super().__init__(f"stopped at frame {frame_index}{at}: {reason}")
-
-
-def read_suffix(path: str | Path) -> str:
-    """The log format of ``path`` for reading (``.log.gz`` for a compressed one); UsageError if none."""
-    name = Path(path).name.lower()
-    for suffix in sorted(READ_SUFFIXES, key=len, reverse=True):
-        if name.endswith(suffix):
-            return suffix
-    hint = " (.mf4 needs: pip install -e '.[mf4]')" if name.endswith(".mf4") else ""
-    raise UsageError(f"{path}: unsupported log format {Path(path).suffix or '(no suffix)'!r}; "
-                     f"python-can reads {', '.join(READ_SUFFIXES)}{hint}")
 
 
 def log_set(path: str | Path) -> list[Path]:
@@ -156,17 +119,6 @@ class TimedRotatingLogger(SizedRotatingLogger):
         super().do_rollover()
         self._opened_s = None
 
-
-def log_suffix(path: str | Path) -> str:
-    """The log format of ``path`` from its suffix; UsageError when python-can cannot do it faithfully."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in SUPPORTED_SUFFIXES:
-        hint = " (.mf4 needs: pip install -e '.[mf4]')" if suffix == ".mf4" else ""
-        raise UsageError(
-            f"{path}: unsupported log format {suffix or '(no suffix)'!r}; "
-            f"use one of {', '.join(SUPPORTED_SUFFIXES)}{hint}"
-        )
-    return suffix
 
 
 class LogRecorder(can.Listener):

@@ -11,19 +11,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import shlex
 import time
 from pathlib import Path
 
 import numpy as np
 
+from host_tools.commands.validate import executed_verdict
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config, require_one_period
+from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
+from host_tools.emulation.seam import load_emulator_config, require_one_period, with_vehicle
 from host_tools.exceptions import UsageError
-from host_tools.sequences.conditions import validate_text
+from host_tools.nav.align import parse_window
+from host_tools.nav.report import metres_and_nmi as _m
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "demo"
@@ -51,14 +52,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
     parser.add_argument("--out", type=Path, default=Path("demo-out"), metavar="DIR",
                         help="everything is written here (default %(default)s)")
+    add_vehicle_and_align_arguments(parser)
     parser.epilog = """\
 writes to DIR: rins.blf and sins.blf (every CAN frame), rins.npz and sins.npz (decoded),
+rins.truth.npz and sins.truth.npz (the emulator's true trajectory, the `nav --truth` format),
 gimbal_angles.png, attitude_error.png, position_error.png, summary.md, summary.json.
 
 examples:
   rins-host demo
   rins-host demo --sequence OPT8 --duration 3h --fd --out /tmp/demo
   rins-host demo --sequence 'Az+ Dz-' --duration 2h      (a single-axis flip, for contrast)
+  rins-host demo --vehicle config/ship.toml --align 600  (a ship, aligning while moored)
 """
 
 
@@ -66,7 +70,8 @@ def run(args) -> int:
     duration_s = parse_duration_s(args.duration)
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
-    config = load_emulator_config(args.errors, rate_hz=args.imu_rate)
+    config = with_vehicle(load_emulator_config(args.errors, rate_hz=args.imu_rate), args.vehicle)
+    align_s = parse_window(args.align)
     sequence_id, motions = resolve_sequence(args.sequence, load_database())   # refused before anything runs
     require_one_period(config, args.sequence, sequence_id, motions, duration_s)
     started = time.monotonic()
@@ -76,7 +81,8 @@ def run(args) -> int:
     rins, sins = run_cases([Case(f"RINS {args.sequence}", args.sequence, "rins"),
                             Case("SINS (fixed at A)", None, "sins")],
                            args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                           imu_rate_hz=args.imu_rate)
+                           imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
+                           align_method=args.align_method)
     summary = _summary(args, duration_s, config, rins, sins, time.monotonic() - started)
     figures = _figures(args.out, rins, sins)
     summary["files"] = sorted(p.name for p in args.out.iterdir() if p.is_file()
@@ -93,24 +99,21 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
     executed = rins.executed_period()
     rate_dps = rins.measured_rate_dps() or config.gimbal.rate_dps
     dwell_s = rins.measured_dwell_s() or config.gimbal.dwell_s
-    check = validate_text(executed, rate_dps, dwell_s, latitude_deg=config.site.latitude_deg)
-    conditions = {
-        "attitude": bool(check.attitude_ok.all()),
-        "dwell": bool(check.dwell_ok),
-        "velocity": bool(check.velocity_ok.all()),
-        "position": bool(check.position_ok.all()),
-    }
+    check = executed_verdict(executed, rate_dps, dwell_s, args.errors)   # what rins-host validate says
+    failed = {f["condition"] for f in check["failed"]}
+    conditions = {"attitude": "attitude" not in failed, "dwell": "dwell" not in failed}
     nav = {}
     for key, r in (("sins", sins), ("rins", rins)):
         nav[key] = {
             "label": r.case.label,
             "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
             "final_horizontal_error_m": float(r.nav.horizontal_m[-1]),
-            "horizontal_error_at_1h_m": error_at(r.nav, 1.0),
-            "max_tilt_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, :2]).max()) * 3600),
-            "max_heading_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, 2]).max()) * 3600),
+            "horizontal_error_at_1h_m": r.nav.horizontal_error_at_m(1.0),
+            "max_tilt_error_arcsec": r.nav.max_tilt_error_arcsec(),
+            "max_heading_error_arcsec": r.nav.max_heading_error_arcsec(),
             "imu_gaps": r.imu_gaps, "frames": r.frames, "wall_s": r.wall_s,
             "notes": r.nav.notes,
+            "alignment": alignment_summary(r),
         }
     ratio = nav["rins"]["max_horizontal_error_m"] / nav["sins"]["max_horizontal_error_m"]
     return {
@@ -120,10 +123,13 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
         "measured_rate_dps": rate_dps,
         "measured_dwell_s": dwell_s,
         "conditions": conditions,
-        "meets_conditions_1_to_3": bool(check.meets_conditions_1_to_3),
+        "validate": check,
         "duration_s": duration_s,
         "imu": {"format": "fd" if args.fd else "classic", "rate_hz": config.imu.rate_hz},
         "errors_file": str(args.errors),
+        "vehicle": "moving ([vehicle] profile)" if config.vehicle.moving else "static",
+        "alignment_used": ("perfect (the true attitude, --align none)" if rins.alignment is None else
+                           rins.alignment.describe()),
         "seed": args.seed,
         "navigation": nav,
         "rins_to_sins_max_error_ratio": ratio,
@@ -151,24 +157,25 @@ def _figures(out: Path, rins, sins) -> list[Path]:
     return paths
 
 
-def _m(value: float) -> str:
-    return "-" if math.isnan(value) else f"{value:,.1f} m ({value / NMI_M:.3f} nmi)"
+def _arcsec3(report: dict) -> str:
+    e = report["error_arcsec"]
+    return f"{e['roll']:.1f}, {e['pitch']:.1f}, {e['heading']:.1f} arcsec"
 
 
 def _markdown(s: dict) -> str:
-    c, sins, rins = s["conditions"], s["navigation"]["sins"], s["navigation"]["rins"]
-    yes = {True: "met", False: "NOT met"}
+    sins, rins = s["navigation"]["sins"], s["navigation"]["rins"]
     lines = [
         "# RINS demo summary", "",
         f"- emulated: {format_duration(s['duration_s'])} of device time, {s['imu']['format']} CAN, "
         f"IMU at {s['imu']['rate_hz']} Hz, errors `{s['errors_file']}`, seed {s['seed']}; "
         f"whole demo {s['wall_s']:.0f} s of wall time",
+        f"- vehicle: {s['vehicle']}; alignment: {s['alignment_used']}",
         f"- sequence requested: `{s['sequence_requested']}`",
         f"- sequence executed (first period, from DeviceStatus): `{s['sequence_executed']}` "
         f"({s['motions_reported']} motions reported in all; measured rate {s['measured_rate_dps']:.2f} deg/s, "
         f"dwell {s['measured_dwell_s']:.2f} s)",
-        f"- optimal conditions for the executed sequence: attitude (1) {yes[c['attitude']]}, "
-        f"dwell (2) {yes[c['dwell']]}, velocity (3) {yes[c['velocity']]}, position (4) {yes[c['position']]}",
+        f"- the executed sequence, as `{shlex.join(['rins-host', *s['validate']['validate_argv']])}` judges it: "
+        f"{s['validate']['verdict_line']}; {s['validate']['graded_line']}",
         "",
         "| strapdown navigation | SINS (fixed at A) | RINS |",
         "|---|---|---|",
@@ -178,6 +185,8 @@ def _markdown(s: dict) -> str:
         f"| max tilt error | {sins['max_tilt_error_arcsec']:.2f} arcsec | {rins['max_tilt_error_arcsec']:.2f} arcsec |",
         f"| max heading error | {sins['max_heading_error_arcsec']:.2f} arcsec | {rins['max_heading_error_arcsec']:.2f} arcsec |",
         f"| IMU gaps in the log | {sins['imu_gaps']} | {rins['imu_gaps']} |",
+        *([f"| alignment error roll, pitch, heading | {_arcsec3(sins['alignment'])} | {_arcsec3(rins['alignment'])} |"]
+          if rins["alignment"] else []),
         "",
         f"RINS max horizontal error = {s['rins_to_sins_max_error_ratio']:.3f} x SINS's, on the same errors and seed.",
         "",

@@ -9,7 +9,7 @@ rule; the DBC is the only thing the two share):
   little-endian) = CRC-16/CCITT-FALSE over the two ID bytes, then payload bytes
   2..L-1;
 - ``Counter`` increments by one per frame of the same message and wraps at its
-  bit width;
+  bit width (how a receiver judges it: :class:`CounterCheck`, the AUTOSAR E2E evaluation);
 - the sequence-upload checksum is CRC-16/CCITT-FALSE over the motion codes, one
   byte each, in step order.
 
@@ -20,6 +20,7 @@ Every CRC is computed by ``crccheck``; the vectorised :func:`batch_frame_crc` us
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -42,20 +43,58 @@ def _id_bytes(frame_id: int) -> bytes:
 
 
 def frame_crc(frame_id: int, data: bytes) -> int:
-    """The CRC the DBC's rule gives for this frame (its stored Crc bytes are not covered)."""
+    """The CRC the DBC's rule gives for a frame (its stored Crc bytes are not covered).
+
+    Parameters
+    ----------
+    frame_id : int
+        The 11-bit frame ID (its two bytes, little-endian, start the covered data).
+    data : bytes
+        The whole payload: 8 bytes (CRC-8/AUTOSAR over bytes 1..7) or more (CRC-16/CCITT-FALSE
+        over bytes 2..L-1).
+
+    Returns
+    -------
+    int
+        The CRC value.
+    """
     crc = _crc_class(len(data))
     covered = _id_bytes(frame_id) + bytes(data[crc.bytewidth():])
     return crc.calc(covered)
 
 
 def stored_crc(data: bytes) -> int:
-    """The Crc value the frame carries: byte 0, or bytes 0-1 little-endian for FD frames."""
+    """The Crc value a frame carries.
+
+    Parameters
+    ----------
+    data : bytes
+        The payload.
+
+    Returns
+    -------
+    int
+        Byte 0, or bytes 0-1 little-endian for a frame longer than 8 bytes.
+    """
     width = _crc_class(len(data)).bytewidth()
     return int.from_bytes(bytes(data[:width]), "little")
 
 
 def crc_ok(frame_id: int, data: bytes) -> bool:
-    """True when the frame's Crc matches the rule; False also for a frame too short to carry one."""
+    """Whether a frame's stored Crc matches the rule (:func:`frame_crc`).
+
+    Parameters
+    ----------
+    frame_id : int
+        The frame ID.
+    data : bytes
+        The payload.
+
+    Returns
+    -------
+    bool
+        False also for a frame too short to carry a Crc and a Counter.
+    """
     try:
         return stored_crc(data) == frame_crc(frame_id, data)
     except ValueError:
@@ -63,7 +102,20 @@ def crc_ok(frame_id: int, data: bytes) -> bool:
 
 
 def seal(frame_id: int, data: bytearray) -> bytes:
-    """Write the CRC into ``data`` (byte 0, or bytes 0-1 little-endian) in place; return the payload."""
+    """Write the rule's CRC into a payload, in place.
+
+    Parameters
+    ----------
+    frame_id : int
+        The frame ID.
+    data : bytearray
+        The payload, Counter set; its Crc bytes (byte 0, or bytes 0-1 little-endian) are written.
+
+    Returns
+    -------
+    bytes
+        The sealed payload.
+    """
     crc = _crc_class(len(data))
     data[: crc.bytewidth()] = frame_crc(frame_id, data).to_bytes(crc.bytewidth(), "little")
     return bytes(data)
@@ -84,9 +136,19 @@ def _register_table(crc: type[CrcBase]) -> np.ndarray:
 
 
 def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
-    """:func:`frame_crc` of every row of an ``(n, L)`` uint8 array, vectorised over rows.
+    """:func:`frame_crc` of every row of an array of payloads, vectorised over rows.
 
-    Returns an ``(n,)`` array (uint8 for classic frames, uint16 for FD frames).
+    Parameters
+    ----------
+    frame_id : int
+        The frame ID of every row.
+    payloads : ndarray of uint8, shape (n, L)
+        One payload per row.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        uint8 for classic frames (L <= 8), uint16 for FD frames.
     """
     payloads = np.asarray(payloads, dtype=np.uint8)
     if payloads.ndim != 2:
@@ -106,7 +168,7 @@ def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
 
 
 def batch_stored_crc(payloads: np.ndarray) -> np.ndarray:
-    """The Crc every row carries (see :func:`stored_crc`), as uint8 or uint16."""
+    """:func:`stored_crc` of every row of an ``(n, L)`` uint8 array (uint8 or uint16, shape (n,))."""
     payloads = np.asarray(payloads, dtype=np.uint8)
     if _crc_class(payloads.shape[1]).bytewidth() == 1:
         return payloads[:, 0].copy()
@@ -114,26 +176,89 @@ def batch_stored_crc(payloads: np.ndarray) -> np.ndarray:
 
 
 def batch_crc_ok(frame_id: int, payloads: np.ndarray) -> np.ndarray:
-    """Bool mask: rows whose stored Crc matches the rule."""
+    """:func:`crc_ok` of every row of an ``(n, L)`` uint8 array of payloads (bool, shape (n,))."""
     return batch_stored_crc(payloads) == batch_frame_crc(frame_id, payloads)
 
 
-def counter_errors(counters: np.ndarray, modulus: int, previous: int | None = None) -> np.ndarray:
-    """Bool mask: frames whose counter is not the previous frame's + 1 (mod ``modulus``).
+@dataclass(frozen=True)
+class CounterCheck:
+    """The counter-continuity verdict of one message's intact frames, in order (AUTOSAR E2E).
 
-    ``previous`` is the counter of the frame before ``counters[0]`` (the last frame of
-    the previous chunk); without it the first frame is never flagged.
+    The one rule of the host (``decode`` and ``inspect`` both use it; docs/decoding.md):
+    only frames of the right length whose Crc passes take part, each compared with the
+    last *intact* frame before it (a corrupt frame has no trustworthy Counter, so it keeps
+    no slot: the AUTOSAR E2E receiver's "WRONGCRC" leaves its reference counter alone).
+    With ``delta`` = (Counter - previous Counter) mod 2^bits:
+
+    - 1: in sequence ("OK");
+    - 0: the same frame again ("REPEATED", a stale repetition);
+    - 2 .. 2^bits / 2: ``delta - 1`` frames missing before it, corrupt ones among them
+      ("OKSOMELOST");
+    - any other: out of sequence ("WRONGSEQUENCE"), no count of missing frames.
+
+    Every delta but 1 is a counter error. The first frame of a stream (no ``previous``)
+    is taken as in sequence.
+
+    Attributes
+    ----------
+    delta : ndarray of int64
+        (Counter - previous Counter) mod ``modulus`` per frame.
+    modulus : int
+        2^bits of the Counter signal.
+    """
+
+    delta: np.ndarray
+    modulus: int
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Bool mask: a Counter that is not the previous one + 1."""
+        return self.delta != 1
+
+    @property
+    def repeated(self) -> np.ndarray:
+        """Bool mask: the previous Counter again."""
+        return self.delta == 0
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Frames missing just before each frame (0 unless 2 <= delta <= modulus / 2)."""
+        jump = (self.delta >= 2) & (self.delta <= self.modulus // 2)
+        return np.where(jump, self.delta - 1, 0)
+
+
+def check_counters(counters: np.ndarray, modulus: int, previous: int | None = None) -> CounterCheck:
+    """Apply the counter rule (:class:`CounterCheck`) to the Counters of consecutive intact frames.
+
+    Parameters
+    ----------
+    counters : array_like of int
+        The Counter of each intact frame of one message, in arrival order.
+    modulus : int
+        2^bits of the Counter signal.
+    previous : int, optional
+        Counter of the last intact frame before ``counters[0]`` (the previous chunk's);
+        without it the first frame is in sequence.
     """
     counters = np.asarray(counters, dtype=np.int64)
-    errors = np.zeros(counters.shape, dtype=bool)
-    if counters.size == 0:
-        return errors
-    errors[1:] = counters[1:] != (counters[:-1] + 1) % modulus
-    if previous is not None:
-        errors[0] = counters[0] != (previous + 1) % modulus
-    return errors
+    before = np.empty_like(counters)
+    if counters.size:
+        before[1:] = counters[:-1]
+        before[0] = counters[0] - 1 if previous is None else previous
+    return CounterCheck((counters - before) % modulus, modulus)
 
 
 def upload_checksum(motion_codes: Sequence[int]) -> int:
-    """CRC-16/CCITT-FALSE over the motion codes, one byte each, in step order (SeqUploadCommit)."""
+    """SeqUploadCommit.Checksum of a sequence.
+
+    Parameters
+    ----------
+    motion_codes : sequence of int
+        The motion codes (0..15), in step order.
+
+    Returns
+    -------
+    int
+        CRC-16/CCITT-FALSE over the codes, one byte each.
+    """
     return Crc16CcittFalse.calc(bytes(motion_codes))

@@ -27,49 +27,24 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from host_tools.earth import OMEGA_IE_RAD_S, normal_gravity, omega_ie_n, radii_of_curvature
-from host_tools.nav import NavErrors
+from host_tools.nav.error_dynamics import DV, N_STATES, PHI, POS, linear_system_matrix
 from host_tools.nav.error_forcing import ErrorForcing
 from host_tools.nav.inputs import output_mask, sample_time_s
 
-N_STATES = 8
-_PHI, _DV, _POS = slice(0, 3), slice(3, 6), slice(6, 8)
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """[v x], the cross-product matrix."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def linear_system_matrix(lat_rad: float, height_m: float = 0.0) -> np.ndarray:
-    """A of x_dot = A x + u for the full static-base model above (8 x 8)."""
-    r_n, r_e = radii_of_curvature(lat_rad, height_m)
-    g = float(normal_gravity(lat_rad, height_m))
-    s, c = np.sin(lat_rad), np.cos(lat_rad)
-    w_ie = omega_ie_n(lat_rad)
-    A = np.zeros((N_STATES, N_STATES))
-    A[_PHI, _PHI] = -skew(w_ie)
-    A[_PHI, 7] = OMEGA_IE_RAD_S * np.array([0.0, -s, c]) / r_n      # d(omega_ie) from dN
-    A[0, 4] = -1.0 / r_n                                             # d(omega_en) from dv
-    A[1, 3] = 1.0 / r_e
-    A[2, 3] = np.tan(lat_rad) / r_e
-    A[_DV, _PHI] = skew(np.array([0.0, 0.0, g]))                     # f^n x phi
-    A[_DV, _DV] = -2.0 * skew(w_ie)                                  # Coriolis
-    A[5, :] = 0.0                                                    # vertical channel held
-    A[:, 5] = 0.0
-    A[6, 3] = A[7, 4] = 1.0
-    return A
-
 
 class ErrorPropagator:
-    """x_dot = A x + u, with u given as increments per sample, output at chosen samples."""
+    """x_dot = A x + u, with u given as increments per sample, output at chosen samples.
 
-    def __init__(self, A: np.ndarray, t0: float):
+    ``shape``: of the state, ``(N_STATES,)`` or ``(N_STATES, m)`` for m forcings at once
+    (``linear_batch``: one column per unit error term).
+    """
+
+    def __init__(self, A: np.ndarray, t0: float, shape: tuple[int, ...] = (N_STATES,)):
         self.A = A
-        self.x = np.zeros(N_STATES)
+        self.x = np.zeros(shape)
         self.t_start = t0
-        self.S0 = np.zeros(N_STATES)
-        self.S1 = np.zeros(N_STATES)
+        self.S0 = np.zeros(shape)
+        self.S1 = np.zeros(shape)
         self._transitions: dict[float, np.ndarray] = {}
 
     def _transition(self, T: float) -> np.ndarray:
@@ -90,9 +65,19 @@ class ErrorPropagator:
         rel = (t_k - starts[block])[:, None] * u
         S0 = np.stack([np.bincount(block, u[:, i], n_blocks) for i in range(N_STATES)], -1)
         S1 = np.stack([np.bincount(block, rel[:, i], n_blocks) for i in range(N_STATES)], -1)
+        return self.advance(S0, S1, t_emit)
+
+    def advance(self, S0: np.ndarray, S1: np.ndarray, t_emit: np.ndarray) -> np.ndarray:
+        """Propagate over output blocks given their forcing moments; the states at ``t_emit``.
+
+        ``S0[j]``, ``S1[j]`` (shape of the state): sum of u_k and of (t_k - t_start_j) u_k over
+        block j, the samples up to output j (the last block, after the last output, stays
+        open and is carried to the next call); see the module docstring.
+        """
+        starts = np.concatenate([[self.t_start], t_emit])
         S0[0] += self.S0
         S1[0] += self.S1
-        out = np.empty((len(t_emit), N_STATES))
+        out = np.empty((len(t_emit),) + self.x.shape)
         for j, t_end in enumerate(t_emit):
             T = float(t_end - starts[j])
             self.x = self._transition(T) @ self.x + S0[j] + self.A @ (T * S0[j] - S1[j])
@@ -132,7 +117,7 @@ class ErrorModel:
         t_emit = sample_time_s(chunk.sample_counter[emit], self.rate_hz)
         x = self.propagator.step(sample_time_s(chunk.sample_counter, self.rate_hz) - 0.5 * self.dt,
                                  u, emit, t_emit)
-        return t_emit, x[:, _PHI], x[:, _DV], x[:, _POS]
+        return t_emit, x[:, PHI], x[:, DV], x[:, POS]
 
 
 def linear_model(first, rate_hz: float, output_every: int, errors) -> ErrorModel:
@@ -140,9 +125,3 @@ def linear_model(first, rate_hz: float, output_every: int, errors) -> ErrorModel
     A = linear_system_matrix(errors.site.latitude_rad, errors.site.height_m)
     return ErrorModel("linear", A, True, first, rate_hz, output_every, errors,
                       notes=["initial errors zero (perfect alignment)"])
-
-
-def run_linear(chunks, rate_hz: float, errors, **kwargs) -> NavErrors:
-    """The linear model alone on an iterable of ImuChunk (see ``navigate.navigate``)."""
-    from host_tools.nav.navigate import navigate
-    return navigate(chunks, rate_hz, ["linear"], errors=errors, **kwargs)[0]

@@ -13,6 +13,7 @@ earlier result):
 from __future__ import annotations
 
 import csv
+import math
 import os
 from pathlib import Path
 
@@ -24,6 +25,16 @@ from host_tools.nav import NavErrors
 
 _CSV_COLUMNS = ("time_s", "phi_e_rad", "phi_n_rad", "phi_u_rad", "dvel_e_mps", "dvel_n_mps",
                 "dvel_u_mps", "dpos_e_m", "dpos_n_m", "horizontal_m", "heading_error_deg")
+
+
+def metres_and_nmi(value_m: float) -> str:
+    """A distance as "1,234.5 m (0.667 nmi)"; "-" for nan (a mark the run did not reach)."""
+    return "-" if math.isnan(value_m) else f"{value_m:,.1f} m ({value_m / NMI_M:.3f} nmi)"
+
+
+def nmi_and_metres(value_m: float) -> str:
+    """A distance as "0.667 nmi (1,235 m)"; "-" for nan."""
+    return "-" if math.isnan(value_m) else f"{value_m / NMI_M:.3f} nmi ({value_m:,.0f} m)"
 
 
 def _model_lines(r: NavErrors) -> list[str]:
@@ -42,6 +53,27 @@ def _model_lines(r: NavErrors) -> list[str]:
         f"  tilt error (E, N), final: {np.degrees(r.phi_rad[-1, 0]) * 3600:.2f}, "
         f"{np.degrees(r.phi_rad[-1, 1]) * 3600:.2f} arcsec",
     ]
+
+
+#: Marks of the error table, hours since the navigation started.
+TABLE_MARKS_H = (1.0, 8.0, 24.0, 72.0)
+
+
+def table_marks_h(duration_s: float) -> list[float]:
+    """The marks of :data:`TABLE_MARKS_H` a run of ``duration_s`` reaches (else its end)."""
+    return [h for h in TABLE_MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
+
+
+def error_table_lines(rows: list[tuple[str, NavErrors, int]], marks_h: list[float], title: str) -> list[str]:
+    """The Markdown table of ``compare`` and multi-input ``nav``: horizontal position error in nmi (m)
+    per run at each mark, the maximum and the IMU gaps; ``rows`` are (label, result, gaps)."""
+    header = ["run"] + [f"{h:g} h" for h in marks_h] + ["max", "IMU gaps"]
+    lines = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for label, result, gaps in rows:
+        peak = float(result.horizontal_m.max()) if len(result.time_s) else math.nan
+        cells = [label] + [nmi_and_metres(result.horizontal_error_at_m(h)) for h in marks_h] + [nmi_and_metres(peak), str(gaps)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def comparison_lines(results: list[NavErrors]) -> list[str]:

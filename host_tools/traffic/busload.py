@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from host_tools.traffic.decode.decoder import IMU_FORMATS
+from host_tools.traffic.decode.imu import IMU_FORMATS
 
 BUDGET_FRACTION = 0.5
 DEFAULT_BITRATE = 1_000_000        # bit/s, nominal (arbitration) rate assumed when none is given

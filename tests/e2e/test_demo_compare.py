@@ -6,6 +6,8 @@ same errors. Short simulated durations keep them inside CI's budget; the README'
 figures come from the default durations.
 """
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -33,6 +35,13 @@ def test_demo_writes_everything_and_rins_beats_sins(tmp_path, capsys):
     assert summary["sequence_executed"] == ("Az+ Dz+ Ax+ Bz- Cx+ Dx+ Cz- Bx+ "
                                             "Az- Dz- Ax- Bz+ Cx- Dx- Cz+ Bx-")
     assert summary["conditions"]["attitude"] and summary["conditions"]["dwell"]
+    # the summary's condition line is what rins-host validate says of the executed sequence
+    check = summary["validate"]
+    assert check["verdict"] == "optimal" and check["verdict_line"] in (out / "summary.md").read_text()
+    validate_out = io.StringIO()
+    with contextlib.redirect_stdout(validate_out):
+        assert main(check["validate_argv"]) == 0
+    assert validate_out.getvalue().splitlines()[-2:] == [check["graded_line"], check["verdict_line"]]
     assert abs(summary["measured_rate_dps"] - 10.0) < 0.2
     nav = summary["navigation"]
     assert nav["rins"]["imu_gaps"] == 0 and nav["sins"]["imu_gaps"] == 0

@@ -9,16 +9,9 @@ import time
 import can
 import pytest
 
-from host_tools.canbus.logs import (
-    FORMAT_LOSSES,
-    READ_SUFFIXES,
-    LogRecorder,
-    UsageError,
-    log_set,
-    parse_rotation,
-    read_log,
-    read_suffix,
-)
+from host_tools.canbus.formats import FORMAT_LOSSES, READ_SUFFIXES, read_suffix
+from host_tools.canbus.logs import LogRecorder, log_set, parse_rotation, read_log
+from host_tools.exceptions import UsageError
 from host_tools.cli import main
 from tests.helpers.synth_frames import imu_stream
 

@@ -34,7 +34,7 @@ import numpy as np
 from host_tools.contract.e2e import batch_crc_ok
 from host_tools.contract.layouts import database_layouts
 from host_tools.device.observer import CLASSIC_COUNTER_MODULUS, FAULT_SIGNALS
-from host_tools.earth import dcm_body_to_nav, dcm_platform_to_body, normal_gravity, omega_ie_n
+from host_tools.earth import dcm_body_to_nav_deg, dcm_platform_to_body, normal_gravity, omega_ie_n
 from host_tools.error_config import Site
 from host_tools.traffic.busload import BUDGET_FRACTION
 from host_tools.traffic.inspect import InspectReport, TrafficStats
@@ -328,7 +328,7 @@ def imu_residuals(counter: np.ndarray, dtheta_rad: np.ndarray, dvel_mps: np.ndar
     d_alpha, d_beta = np.diff(alpha)[keep - 1], np.diff(beta)[keep - 1]
     a, b = alpha[keep], beta[keep]
     gimbal = np.column_stack([d_beta, np.sin(b) * d_alpha, np.cos(b) * d_alpha])
-    C_n_p = np.swapaxes(dcm_body_to_nav(site.heading_deg, site.pitch_deg, site.roll_deg)
+    C_n_p = np.swapaxes(dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg)
                         @ dcm_platform_to_body(a, b), -1, -2)
     earth = C_n_p @ omega_ie_n(site.latitude_rad) * dt
     gravity = C_n_p @ np.array([0.0, 0.0, normal_gravity(site.latitude_rad, site.height_m)])

@@ -24,7 +24,7 @@ import can
 import pytest
 
 from host_tools.contract.dbc import load_database
-from tests.helpers.processes import RINS_HOST, start_device, wait_line
+from tests.helpers.processes import RINS_HOST, start_device
 
 pytestmark = pytest.mark.slow
 
@@ -103,7 +103,14 @@ def _kill_a_host_mid_run(processes, url, watcher: _Watcher, log) -> float:
     """SIGKILL a running host; the wall time from its last heartbeat to the first FaultWatchdog."""
     host = processes([*RINS_HOST, "run", "-i", "remote", "-c", url, "--sequence", "OPT8", "--timeout", "30s",
                       "-o", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    wait_line(host, "running OPT8", timeout_s=120)
+    lines = []
+    while not any("running OPT8" in line for line in lines):
+        line = host.stdout.readline()
+        if not line:
+            host.wait(timeout=30)
+            pytest.fail(f"the host to be killed ended first (exit {host.returncode}): {''.join(lines)}"
+                        f"{host.stderr.read()}")
+        lines.append(line)
     time.sleep(1.0)
     with watcher.lock:
         watcher.faults.clear()

@@ -393,17 +393,18 @@ def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, star
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
         if (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
             header_size, version, obj_size, obj_type, needed = (np.repeat(a, offsets.size) for a in _headers(rows[:1]))
-            if obj_type[0] in RECORD_BYTES and version[0] in (1, 2) and needed[0] <= stride:
+            if obj_type[0] in RECORD_BYTES and obj_type[0] != CAN_FD_MESSAGE_64 and version[0] in (1, 2) \
+                    and needed[0] <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
     header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets)
     keep = np.isin(obj_type, list(RECORD_BYTES)) & ((version == 1) | (version == 2))
     if not keep.any():
         return FrameBlock.empty()
     o = offsets[keep]
-    if True:
-        width = max(int(needed[keep].max()), FIELD_BYTES)
-        width += 255 if (obj_type[keep] == CAN_FD_MESSAGE_64).any() else 64 if (obj_type[keep] == CAN_FD_MESSAGE).any() else 0
-        rows = _rows(arr, o, width)
+    # rows wide enough for every field, the FD data, and the FD64 data python-can may read past its object
+    width = max(int(needed[keep].max()), FIELD_BYTES)
+    width += 255 if (obj_type[keep] == CAN_FD_MESSAGE_64).any() else 64 if (obj_type[keep] == CAN_FD_MESSAGE).any() else 0
+    rows = _rows(arr, o, width)
     return _records(rows, o, obj_type[keep], version[keep], obj_size[keep], header_size[keep], ends, start_s)
 
 

@@ -42,11 +42,32 @@ class DeviceClock:
         self._last: tuple[float, int] | None = None
 
     def on_full_counter(self, counter: int, wall_s: float, rate_hz: float | None = None) -> None:
+        """Take a full sample counter.
+
+        Parameters
+        ----------
+        counter : int
+            ImuSync.SampleCounter or ImuFd.Counter.
+        wall_s : float
+            The frame's timestamp, s.
+        rate_hz : float, optional
+            ImuSync.ImuRate, Hz (sets the rate when given).
+        """
         if rate_hz:
             self.rate_hz = float(rate_hz)
         self._set(int(counter), wall_s)
 
     def on_classic_counter(self, low_bits: int, wall_s: float) -> None:
+        """Take a 12-bit classic counter (ImuClassicGimbal.Counter), unwrapped against the
+        latest full counter: the nearer of ahead and behind; ignored before any full counter.
+
+        Parameters
+        ----------
+        low_bits : int
+            The low 12 bits of the sample counter.
+        wall_s : float
+            The frame's timestamp, s.
+        """
         if self.sample_counter is None:
             return  # no full counter yet: a 12-bit counter alone cannot be placed
         step = (int(low_bits) - self.sample_counter) % CLASSIC_COUNTER_MODULUS
@@ -236,7 +257,19 @@ def _fmt_s(value: float | None) -> str:
 
 
 def is_intact(message, msg: can.Message) -> bool:
-    """True when ``msg`` has the length of the DBC ``message`` and a Crc that passes the rule."""
+    """Whether a frame has its DBC message's length and a Crc that passes the rule.
+
+    Parameters
+    ----------
+    message : cantools.database.can.Message
+        The DBC message of the frame's ID.
+    msg : can.Message
+        The frame.
+
+    Returns
+    -------
+    bool
+    """
     return len(msg.data) == message.length and crc_ok(msg.arbitration_id, msg.data)
 
 
@@ -245,7 +278,18 @@ class DeviceObserver:
 
     Frames failing their CRC are ignored here (``inspect`` counts them). Only the
     messages that carry time or state are decoded (cantools), so this keeps up with
-    an emulator running faster than real time.
+    an emulator running faster than real time. One per link: ``DeviceLink`` owns it and
+    ``TrafficStats`` takes it.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database
+        The DBC.
+
+    Attributes
+    ----------
+    clock : DeviceClock
+    timeline : StateTimeline
     """
 
     CLOCK_MESSAGES = ("ImuSync", "ImuFd", "ImuClassicGimbal")

@@ -2,7 +2,8 @@
 
 Runs ``rins-host montecarlo`` as a process (start-up, cluster, storing and statistics
 included) on the same study with ``--workers 1`` and ``--workers 2``, for the strapdown
-and the linear model, in fresh output folders. Prints per case: the wall time of the
+and the linear model, in fresh output folders, after an untimed tiny study of each
+model (so a stale numba cache is refilled before the timed runs). Prints per case: the wall time of the
 whole command, the compute phase the command reports (first task submitted to last
 result stored), runs per core-second (runs / (wall x workers), for the whole command and
 for the compute phase), the CPU seconds all its processes used (``getrusage`` of the
@@ -59,6 +60,9 @@ def main() -> int:
     print(f"Monte Carlo benchmark: {STAT.name}, rows FIXED and OPT16, {args.imu_rate} Hz; strapdown "
           f"{args.runs} runs x {args.duration}, linear {args.linear_runs} runs x {args.linear_duration}")
     with tempfile.TemporaryDirectory() as tmp:
+        warm = argparse.Namespace(runs=1, duration="20s", linear_runs=1, linear_duration="20s", imu_rate=args.imu_rate)
+        for model in ("strapdown", "linear"):      # untimed: numba's caches filled before any timed run
+            run_study(model, 1, warm, Path(tmp) / f"warm-{model}")
         for model in ("strapdown", "linear"):
             total_runs = 2 * (args.runs if model == "strapdown" else args.linear_runs)
             figures = {}

@@ -20,6 +20,7 @@ from . import FIRMWARE_VERSION
 from .config import ConfigError, load_config
 from .node import FirmwareNode
 from .protocol import DEFAULT_DBC_PATH, load_database
+from .protocol.dbc import contract_problem
 
 EPILOG = """\
 examples:
@@ -130,9 +131,12 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         config = load_config(args.config)
         fd = args.fd or config.imu.format == "fd"
         try:
-            load_database(args.dbc)
+            db = load_database(args.dbc)
         except Exception as exc:  # cantools raises many kinds for a bad file
             raise UsageError(f"--dbc {args.dbc}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        problem = contract_problem(db)
+        if problem:
+            raise UsageError(f"--dbc {args.dbc}: not the RINS gimbal contract: {problem}")
         kwargs = bus_kwargs(args, fd)
     except (ConfigError, UsageError) as exc:
         print(f"rins-fw: error: {exc}", file=sys.stderr)

@@ -1,11 +1,29 @@
-"""Exceptions that the CLI turns into a one-line error and an exit status."""
+"""Exceptions that the CLI turns into a one-line error and an exit status.
+
+Both survive a process boundary (``compare`` and ``demo`` run their cases in worker
+processes): they pickle as their class, message and attributes, whatever their
+subclass's ``__init__`` takes (``device.link.CommandRejected`` needs an ack).
+"""
 
 
-class UsageError(Exception):
+def _rebuild(cls, message: str, state: dict):
+    """Unpickle an error without calling its class's ``__init__``."""
+    error = cls.__new__(cls)
+    Exception.__init__(error, message)
+    error.__dict__.update(state)
+    return error
+
+
+class _Picklable(Exception):
+    def __reduce__(self):
+        return _rebuild, (type(self), str(self), self.__dict__)
+
+
+class UsageError(_Picklable):
     """The user's input is malformed or infeasible (exit status 2)."""
 
 
-class CommandError(Exception):
+class CommandError(_Picklable):
     """The command could not complete (exit status 1 unless given)."""
 
     def __init__(self, message: str, exit_status: int = 1):

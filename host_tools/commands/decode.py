@@ -6,7 +6,8 @@ import sys
 
 from host_tools.canbus.logs import SUPPORTED_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
-from host_tools.traffic.decode.decoder import decode_log
+from host_tools.outputs import OutputSet
+from host_tools.traffic.decode.decoder import decode_log, output_paths
 
 NAME = "decode"
 HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arrays, the IMU table, the gap table"
@@ -37,8 +38,11 @@ examples:
 
 
 def run(args) -> int:
-    db = load_user_database(args.dbc)
-    summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu)
+    with OutputSet(inputs=[args.log, args.dbc]) as outputs:
+        for path in output_paths(args.output):
+            outputs.add(path, "-o")
+        db = load_user_database(args.dbc)
+        summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu, outputs=outputs)
     for line in summary.lines():
         print(line)
     if not summary.imu_format:

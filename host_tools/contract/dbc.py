@@ -17,22 +17,51 @@ def load_database(path: str | Path = DEFAULT_DBC_PATH) -> cantools.database.can.
 
 
 def dbc_version(db) -> tuple[int, int]:
-    """(major, minor) from the DBC's ``VERSION "major.minor"`` line."""
-    major, minor = (int(x) for x in db.version.split(".")[:2])
-    return major, minor
+    """(major, minor) from the DBC's ``VERSION "major.minor"`` line (ValueError otherwise)."""
+    parts = (db.version or "").split(".")
+    if len(parts) < 2 or not all(p.isdigit() for p in parts[:2]):
+        raise ValueError(f'VERSION "{db.version or ""}" is not "major.minor"')
+    return int(parts[0]), int(parts[1])
+
+
+def contract_problem(db) -> str | None:
+    """Why ``db`` is not the contract the host speaks, or None: its VERSION must be
+    "major.minor" and it must hold every message of ``dbc/rins_gimbal.dbc`` (same name, ID,
+    length) with every one of its signals (a DBC may add messages of its own)."""
+    try:
+        dbc_version(db)
+    except ValueError as exc:
+        return str(exc)
+    theirs = {m.name: m for m in db.messages}
+    for ours in load_database().messages:
+        message = theirs.get(ours.name)
+        if message is None:
+            return f"no message {ours.name} (0x{ours.frame_id:X})"
+        if (message.frame_id, message.length) != (ours.frame_id, ours.length):
+            return (f"message {ours.name} is 0x{message.frame_id:X}, {message.length} bytes; "
+                    f"the contract's is 0x{ours.frame_id:X}, {ours.length} bytes")
+        names = {signal.name for signal in message.signals}
+        missing = [signal.name for signal in ours.signals if signal.name not in names]
+        if missing:
+            return f"message {ours.name} lacks {', '.join(missing)}"
+    return None
 
 
 def load_user_database(path: str | Path) -> cantools.database.can.Database:
-    """``load_database`` for a path from the command line: a missing or unusable file is
-    a ``UsageError`` with one line naming it."""
+    """``load_database`` for a path from the command line: a missing or unusable file, or a
+    DBC that is not the contract (``contract_problem``), is a ``UsageError`` with one line."""
     from host_tools.exceptions import UsageError
 
     if not Path(path).is_file():
         raise UsageError(f"{path}: no such DBC file")
     try:
-        return load_database(path)
+        db = load_database(path)
     except Exception as exc:  # noqa: BLE001 - cantools raises several parser error types
         raise UsageError(f"{path}: not a usable DBC ({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
+    problem = contract_problem(db)
+    if problem:
+        raise UsageError(f"{path}: not the RINS gimbal contract: {problem}")
+    return db
 
 
 def builtin_sequence_ids(db) -> dict[str, int]:

@@ -74,6 +74,8 @@ class SignalLayout:
         if last >= payloads.shape[1]:
             raise ValueError(f"signal {self.name} ends in byte {last}, beyond {payloads.shape[1]}-byte payloads")
         mask = _U64((1 << self.length) - 1) if self.length < 64 else _U64(0xFFFFFFFFFFFFFFFF)
+        if len(payloads) == 0:      # a batch left empty by the length and CRC checks (no buffer to view)
+            return np.zeros(0, dtype=_U64)
         width = payloads.shape[1]
         window = min(first, width - 8)  # an 8-byte word of each row that holds the whole signal, if one does
         if window >= 0 and last - window < 8 and payloads.flags.c_contiguous:

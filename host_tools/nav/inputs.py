@@ -81,6 +81,9 @@ class ImuStream:
     gap_reasons: dict[int, str] = field(default_factory=dict)
     dbc_version: str = ""
     source: str = ""
+    run: int = 1                # which run of the device (the decode splits the stream at a reboot)
+    runs: int = 1
+    decode_stopped_at: str = ""  # the decode stopped early there (a cut or corrupt log)
 
     def __len__(self) -> int:
         return len(self.sample_counter)
@@ -132,14 +135,22 @@ class GapReport:
 _CHECK_ROWS = 1 << 20   # rows per block of the checks (bounded temporaries on long files)
 
 
-def _check_finite(name: str, values: np.ndarray) -> None:
-    """Refuse the first non-finite value, naming its row (and column)."""
+#: Largest magnitude of one sample's increment, far beyond what the DBC's signals can carry
+#: (ImuFd: 0.215 rad, 2.15 m/s): a larger one is a damaged file, not an IMU sample.
+MAX_INCREMENT = {"imu_dtheta_rad": 1.0, "imu_dvel_mps": 100.0}
+
+
+def _check_finite(name: str, values: np.ndarray, bound: float = np.inf) -> None:
+    """Refuse the first non-finite value (or one beyond ``bound`` in magnitude), naming its row (and column)."""
     for start in range(0, len(values), _CHECK_ROWS):
-        bad = ~np.isfinite(values[start:start + _CHECK_ROWS])
+        block = values[start:start + _CHECK_ROWS]
+        bad = ~np.isfinite(block) | (np.abs(block) > bound)
         if bad.any():
             first = np.argwhere(bad)[0]
             where = f"row {start + int(first[0])}" + (f", column {int(first[1])}" if values.ndim > 1 else "")
-            raise UsageError(f"non-finite value in {name} at {where}")
+            value = float(block[tuple(first)])
+            what = "non-finite value" if not np.isfinite(value) else f"impossible value {value:g} (|x| > {bound:g})"
+            raise UsageError(f"{what} in {name} at {where}")
 
 
 def _check_increasing(source: str, counter: np.ndarray) -> None:
@@ -155,11 +166,13 @@ def _as(values, dtype):
     return values.astype(dtype) if isinstance(values, FileColumn) else np.asarray(values, dtype=dtype)
 
 
-def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
+def stream_from_arrays(data, source: str = "<arrays>", run: int = 1) -> ImuStream:
     """Check decoded arrays (a mapping with the keys of ``docs/decoded-format.md``) and wrap them.
 
-    Raises UsageError (one line) for: no IMU data, no encoder angles, a DBC version other
-    than this host's, a non-finite value (key and row named), counters not increasing.
+    ``run``: which run of the device, when the decode split the stream at reboots
+    (``imu_run_start``), counted from 1. Raises UsageError (one line) for: no IMU data,
+    no encoder angles, a DBC version other than this host's, a non-finite or impossible
+    value (key and row named), counters not increasing, a run that is not there.
     """
     keys = set(data.keys())
     missing = [k for k in _REQUIRED_IMU_KEYS if k not in keys]
@@ -183,28 +196,43 @@ def stream_from_arrays(data, source: str = "<arrays>") -> ImuStream:
         want = (n, 3) if name.startswith("imu_") else (n,)
         if values.shape != want:
             raise UsageError(f"{source}: {name} has shape {values.shape}, expected {want}")
-        _check_finite(f"{source}: {name}", values)
+    starts = [int(x) for x in np.atleast_1d(np.asarray(data["imu_run_start"]))] if "imu_run_start" in keys else [0]
+    if not 1 <= run <= len(starts):
+        raise UsageError(f"{source}: --run {run}: the file holds {len(starts)} run(s) of the device")
+    if len(starts) > 1:
+        rows = slice(starts[run - 1], starts[run] if run < len(starts) else n)
+        counter = np.asarray(counter[rows])
+        arrays = {k: np.asarray(v[rows]) for k, v in arrays.items()}
+        if len(counter) == 0:
+            raise UsageError(f"{source}: run {run} of the device holds no IMU sample")
+    for name, values in arrays.items():
+        _check_finite(f"{source}: {name}", values, MAX_INCREMENT.get(name, np.inf))
     _check_increasing(source, counter)
     reasons: dict[int, str] = {}
     if "gap_start_counter" in keys:
-        for start, reason in zip(np.asarray(data["gap_start_counter"]).tolist(),
-                                 np.asarray(data.get("gap_reason", [])).tolist()):
-            reasons[int(start)] = str(reason)
+        gap_runs = np.asarray(data["gap_run"]).tolist() if "gap_run" in keys else None
+        for i, (start, reason) in enumerate(zip(np.asarray(data["gap_start_counter"]).tolist(),
+                                                np.asarray(data.get("gap_reason", [])).tolist())):
+            if gap_runs is None or gap_runs[i] == run - 1:
+                reasons[int(start)] = str(reason)
+    stopped = str(np.asarray(data["decode_stopped_at"])) if "decode_stopped_at" in keys else ""
     return ImuStream(rate_hz, counter, arrays["imu_dtheta_rad"], arrays["imu_dvel_mps"],
-                     arrays["gimbal_outer_deg"], arrays["gimbal_inner_deg"], reasons, theirs, source)
+                     arrays["gimbal_outer_deg"], arrays["gimbal_inner_deg"], reasons, theirs, source,
+                     run, len(starts), stopped)
 
 
-def load_stream(path: str | os.PathLike) -> ImuStream:
-    """Read a decoded npz, or decode a CAN log (any other suffix) through ``host_tools.traffic.decode.decoder``."""
+def load_stream(path: str | os.PathLike, run: int = 1) -> ImuStream:
+    """Read a decoded npz, or decode a CAN log (any other suffix) through ``host_tools.traffic.decode.decoder``;
+    ``run``: the device's run (``stream_from_arrays``)."""
     where = os.fspath(path)
     if not Path(where).is_file():
         raise UsageError(f"{where}: no such file")
     if where.endswith(".npz"):
         try:
-            return stream_from_arrays(npz_arrays(where), where)
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            return stream_from_arrays(npz_arrays(where), where, run)
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise UsageError(f"{where}: not a readable npz: {exc}") from None
-    return stream_from_arrays(_decode_log(where), where)
+    return stream_from_arrays(_decode_log(where), where, run)
 
 
 class FileColumn:

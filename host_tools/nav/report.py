@@ -1,7 +1,7 @@
 """Navigation results out: the summary text, the decimated npz/csv files.
 
-Files (written to a temporary name and renamed, so a failed run never clobbers an
-earlier result):
+Files (through ``host_tools.outputs``: written to temporaries, replaced only when the
+whole run succeeded):
 
 * ``OUT.npz``: for each model M, ``M.time_s`` (K,), ``M.phi_rad`` (K, 3) attitude error
   E, N, U, ``M.dvel_mps`` (K, 3), ``M.dpos_m`` (K, 2) east/north position error,
@@ -21,6 +21,7 @@ import numpy as np
 from host_tools.earth import NMI_M
 from host_tools.exceptions import UsageError
 from host_tools.nav import NavErrors
+from host_tools.outputs import OutputSet
 
 _CSV_COLUMNS = ("time_s", "phi_e_rad", "phi_n_rad", "phi_u_rad", "dvel_e_mps", "dvel_n_mps",
                 "dvel_u_mps", "dpos_e_m", "dpos_n_m", "horizontal_m", "heading_error_deg")
@@ -93,19 +94,20 @@ def summary_text(results: list[NavErrors], source: str = "") -> str:
     return "\n".join(lines)
 
 
-def check_output_path(path: str | os.PathLike) -> Path:
-    """OUT must end in .npz or .csv and its directory must exist (checked before any work)."""
+def output_paths(path: str | os.PathLike, models: list[str]) -> list[Path]:
+    """The files ``write_results`` writes: OUT.npz, or OUT.<model>.csv per model."""
     out = Path(path)
     if out.suffix not in (".npz", ".csv"):
-        raise UsageError(f"{out}: output must end in .npz or .csv")
-    if not out.parent.is_dir():
-        raise UsageError(f"{out.parent}: no such directory")
-    return out
+        raise UsageError(f"-o {out}: output must end in .npz or .csv")
+    if out.suffix == ".npz":
+        return [out]
+    return [out.with_name(f"{out.stem}.{model}.csv") for model in models]
 
 
-def write_results(path: str | os.PathLike, results: list[NavErrors], summary: str) -> list[Path]:
-    """Write the npz or the per-model csv files; returns the paths written."""
-    out = check_output_path(path)
+def write_results(path: str | os.PathLike, results: list[NavErrors], summary: str, outputs: OutputSet) -> list[Path]:
+    """Write the npz or the per-model csv files to their temporaries in ``outputs`` (which
+    holds ``output_paths``); returns the final paths."""
+    out = Path(path)
     if out.suffix == ".npz":
         arrays: dict[str, np.ndarray] = {"models": np.array([r.model for r in results]),
                                          "summary": np.array(summary)}
@@ -120,20 +122,15 @@ def write_results(path: str | os.PathLike, results: list[NavErrors], summary: st
         arrays["gap_reason"] = np.array([g.reason for g in gaps], dtype=str)
         arrays["gap_attitude_effect_rad"] = np.array([g.attitude_effect_rad for g in gaps])
         arrays["notes"] = np.array([f"{r.model}: {n}" for r in results for n in r.notes], dtype=str)
-        tmp = out.with_name(out.name + ".tmp.npz")
-        np.savez(tmp, **arrays)
-        os.replace(tmp, out)
+        np.savez(outputs.temporary(out), **arrays)
         return [out]
     written = []
-    for r in results:
-        final = out.with_name(f"{out.stem}.{r.model}.csv")
-        tmp = final.with_name(final.name + ".tmp")
+    for r, final in zip(results, output_paths(out, [r.model for r in results])):
         table = np.column_stack([r.time_s, r.phi_rad, r.dvel_mps, r.dpos_m, r.horizontal_m,
                                  r.heading_error_deg])
-        with open(tmp, "w", newline="") as fh:
+        with open(outputs.temporary(final), "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(_CSV_COLUMNS)
             writer.writerows(table.tolist())
-        os.replace(tmp, final)
         written.append(final)
     return written

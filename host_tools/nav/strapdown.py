@@ -73,6 +73,11 @@ class Truth:
         return lat, lon, h, vel, dcm_body_to_nav(heading, interp(self.hpr_deg[:, 1]), interp(self.hpr_deg[:, 2]))
 
 
+#: The truth's angles and height that exist on the earth, deg and m (as ``[site]`` in docs/config.md).
+TRUTH_RANGES = {"latitude_deg": (-90.0, 90.0), "longitude_deg": (-180.0, 360.0), "height_m": (-1.0e4, 1.0e5),
+                "pitch_deg": (-90.0, 90.0)}
+
+
 def load_truth(path: str | os.PathLike) -> Truth:
     """Read a ``--truth`` npz with the keys :data:`TRUTH_KEYS` (degrees, m, m/s, s)."""
     where = os.fspath(path)
@@ -94,6 +99,11 @@ def load_truth(path: str | os.PathLike) -> Truth:
                              f"{int(np.argwhere(~np.isfinite(values))[0][0])}")
     if (np.diff(data["time_s"]) <= 0).any():
         raise UsageError(f"{where}: time_s must increase")
+    for key, (low, high) in TRUTH_RANGES.items():
+        outside = (data[key] < low) | (data[key] > high)
+        if outside.any():
+            row = int(np.argmax(outside))
+            raise UsageError(f"{where}: {key} = {data[key][row]:g} at row {row}: must be >= {low:g} and <= {high:g}")
     return Truth(data["time_s"], np.radians(data["latitude_deg"]), np.radians(data["longitude_deg"]),
                  data["height_m"], data["velocity_enu_mps"],
                  np.stack([data["heading_deg"], data["pitch_deg"], data["roll_deg"]], -1))

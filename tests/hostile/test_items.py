@@ -140,7 +140,9 @@ def test_rins_fw_with_a_dbc_that_is_not_the_contract(name, foreign_dbcs):
 def test_a_device_rejection_crosses_the_process_boundary():
     from host_tools.device.link import Ack, CommandRejected
 
-    original = CommandRejected("START_SEQUENCE", Ack(accepted=False, reason="TRAVEL_LIMIT", step=3))
+    ack = Ack(acked_id=0x80, acked_counter=3, accepted=False, reason="TRAVEL_LIMIT", step=3,
+              command_code="START_SEQUENCE", wall_s=1.5, status_frames_before=7)
+    original = CommandRejected("START_SEQUENCE", ack)
     copy = pickle.loads(pickle.dumps(original))
     assert type(copy) is CommandRejected and str(copy) == str(original) and copy.ack == original.ack
 

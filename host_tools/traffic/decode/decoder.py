@@ -34,8 +34,8 @@ Sample time: ``imu_time_s = (counter + 1) / rate``, the end of sample k's interv
 
 from __future__ import annotations
 
+import bisect
 import csv
-import os
 import shutil
 import tempfile
 import zipfile
@@ -48,14 +48,16 @@ import numpy as np
 
 from host_tools.canbus.logs import LogReadError, read_log
 from host_tools.contract.dbc import load_database
-from host_tools.contract.e2e import batch_crc_ok, counter_errors
+from host_tools.contract.e2e import batch_crc_ok, counter_errors, crc_ok
 from host_tools.contract.layouts import MessageLayout, database_layouts
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.outputs import OutputSet
 
 CHUNK_FRAMES = 200_000
 SYNC_WINDOW_SAMPLES = 64      # frames of samples up to this far before an ImuSync may still follow it
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
 HOLD_SAMPLES = 4096           # a sample this far behind the newest one is final even if a stream stalls
+REBOOT_DROP_SAMPLES = 2 * SYNC_WINDOW_SAMPLES  # an ImuSync this far behind the one before: the device rebooted
 SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when assembling the output
 
 IMU_FORMATS = {
@@ -73,6 +75,7 @@ class MessageIntegrity:
     crc_errors: int = 0
     counter_errors: int = 0
     repeated: int = 0
+    range_errors: int = 0       # CRC good, but a value outside the DBC's value table or range
     kept: int = 0
 
 
@@ -95,15 +98,18 @@ class DecodeSummary:
     missing_by_reason: dict[str, int] = field(default_factory=dict)
     stopped_at: str = ""
     warnings: list[str] = field(default_factory=list)
+    reboots: list[tuple[int, float, int, int]] = field(default_factory=list)  # frame, time, counter before, after
+    backward_steps: int = 0     # frames whose timestamp is before the previous frame's
 
     def lines(self) -> list[str]:
         out = [f"{self.source_log}: {self.frames_read} frames"
                + (f", {self.error_frames} error frames" if self.error_frames else "")]
-        out.append(f"  {'message':<18}{'frames':>10}{'kept':>10}{'crc err':>9}{'counter err':>12}{'bad len':>9}")
+        out.append(f"  {'message':<18}{'frames':>10}{'kept':>10}{'crc err':>9}{'counter err':>12}{'bad len':>9}"
+                   f"{'bad value':>10}")
         for name, c in self.integrity.items():
             if c.frames:
                 out.append(f"  {name:<18}{c.frames:>10}{c.kept:>10}{c.crc_errors:>9}{c.counter_errors:>12}"
-                           f"{c.length_errors:>9}")
+                           f"{c.length_errors:>9}{c.range_errors:>10}")
         if self.unknown:
             listed = ", ".join(f"0x{i:X} ({n})" for i, n in sorted(self.unknown.items()))
             out.append(f"  unknown IDs: {listed}")
@@ -114,6 +120,11 @@ class DecodeSummary:
                        f"{self.gaps} gaps, missing samples: {reasons}")
         else:
             out.append("  no IMU frames in this log")
+        for frame, time_s, before, after in self.reboots[:5]:
+            out.append(f"  device reboot at frame {frame} (t={time_s:.6f} s): ImuSync counter {before} -> {after}; "
+                       "the IMU stream is split there (imu_run_start)")
+        if len(self.reboots) > 5:
+            out.append(f"  ... {len(self.reboots)} device reboots in all ({len(self.reboots) + 1} runs)")
         out += [f"  warning: {w}" for w in self.warnings]
         out += [f"  wrote {p}" for p in self.outputs]
         return out
@@ -147,12 +158,17 @@ class _Spool:
             self.columns[key] = (np.dtype(dtype), tail, 0)
             self.raw_file(key).touch()
 
-    def blocks(self, key: str, rows: int = SPOOL_BLOCK_ROWS) -> Iterator[np.ndarray]:
+    def blocks(self, key: str, rows: int = SPOOL_BLOCK_ROWS, start: int = 0,
+               stop: int | None = None) -> Iterator[np.ndarray]:
+        """Rows ``start`` to ``stop`` (default: all) of a column, ``rows`` at a time."""
         dtype, tail, total = self.columns[key]
+        stop = total if stop is None else stop
         row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
         with open(self.raw_file(key), "rb") as f:
-            for _ in range(0, total, rows):
-                yield np.frombuffer(f.read(rows * row_bytes), dtype=dtype).reshape((-1, *tail))
+            f.seek(start * row_bytes)
+            for first in range(start, stop, rows):
+                count = min(rows, stop - first)
+                yield np.frombuffer(f.read(count * row_bytes), dtype=dtype).reshape((-1, *tail))
 
 
 NO_SYNC = np.iinfo(np.int64).min // 4
@@ -387,6 +403,17 @@ class LogDecoder:
         self.latest_sync: int | None = None
         self.carry: dict[str, tuple[dict[str, np.ndarray], np.ndarray]] = {}
         self.frame_index = 0
+        self.allowed = {m.name: _allowed_values(m) for m in db.messages}
+        self.messages = list(db.messages)
+        sync = self.by_name["ImuSync"]
+        self.sync_key, self.sync_length = sync.frame_id, sync.length
+        self.sync_counter = sync.signal("SampleCounter")
+        self.imu_counter = {self.by_name[n].frame_id: self.by_name[n].signal("Counter")
+                            for names in IMU_FORMATS.values() for n in names}
+        self.runs: list[tuple[int, _ImuAssembler | None]] = []   # (first IMU row, assembler) of each ended run
+        self.run_start_row = 0
+        self._last_sync: tuple[int, int] | None = None   # (frame index, SampleCounter) of the last intact ImuSync
+        self._last_time_s = -np.inf
 
     # -- per chunk ------------------------------------------------------------
     def consume(self, frames: Iterable[can.Message]) -> None:
@@ -400,7 +427,14 @@ class LogDecoder:
                 if msg.is_error_frame:
                     self.summary.error_frames += 1
                     continue
+                if msg.timestamp < self._last_time_s:
+                    self.summary.backward_steps += 1
+                self._last_time_s = msg.timestamp
                 key = msg.arbitration_id | EXTENDED_KEY if msg.is_extended_id else msg.arbitration_id
+                if key == self.sync_key and self._rebooted(msg, index - 1):
+                    self.frame_index = index - 1
+                    groups = self._split_run(groups, index - 1)
+                    in_chunk = sum(len(g[0]) for g in groups.values())
                 group = groups.get(key)
                 if group is None:
                     group = groups[key] = ([], [], [])
@@ -416,6 +450,61 @@ class LogDecoder:
             self.frame_index = index
             if groups:
                 self._process(groups)
+
+    # -- device reboots -------------------------------------------------------
+    def _rebooted(self, msg: can.Message, position: int) -> bool:
+        """True when this ImuSync is intact and its SampleCounter is well behind the last
+        intact one's (the device started counting again: a reboot, or a log appended to itself)."""
+        if len(msg.data) != self.sync_length or not crc_ok(msg.arbitration_id, msg.data):
+            return False
+        counter = int(self.sync_counter.raw(np.frombuffer(bytes(msg.data), np.uint8).reshape(1, -1))[0])
+        previous, self._last_sync = self._last_sync, (position, counter)
+        if previous is None or counter + REBOOT_DROP_SAMPLES >= previous[1]:
+            return False
+        self.summary.reboots.append((position, float(msg.timestamp), previous[1], counter))
+        self._previous_sync = previous
+        return True
+
+    def _split_run(self, groups: dict[int, tuple[list, list, list]], position: int):
+        """End the device's run before the reboot found at frame ``position``; return the
+        frames of this chunk that belong to the next run.
+
+        Between the last ImuSync of the old run and the first of the new one, an IMU frame
+        belongs to the new run when its Counter is nearer (backwards) to the new sync's
+        counter than (forwards) to the old one's; every frame from the first such frame on
+        is the new run's. (Frames of the old run carried from an earlier chunk stay old.)
+        """
+        (_, new), (old_position, old) = self._last_sync, self._previous_sync
+        split = position
+        for key, signal in self.imu_counter.items():
+            index, _, datas = groups.get(key, ([], [], []))
+            start = bisect.bisect_right(index, old_position)
+            rows = [i for i in range(start, len(index)) if len(datas[i]) * 8 >= signal.start + signal.length]
+            if not rows:
+                continue
+            payloads = np.stack([np.frombuffer(bytes(datas[i]), np.uint8)[: (signal.start + signal.length + 7) // 8]
+                                 for i in rows])
+            low = signal.raw(payloads).astype(np.int64)
+            modulus = 1 << signal.length
+            newer = np.mod(new - low, modulus) < np.mod(low - old, modulus)
+            if newer.any():
+                split = min(split, index[rows[int(np.argmax(newer))]])
+        before: dict[int, tuple[list, list, list]] = {}
+        after: dict[int, tuple[list, list, list]] = {}
+        for key, (index, times, datas) in groups.items():
+            cut = bisect.bisect_left(index, split)
+            if cut:
+                before[key] = (index[:cut], times[:cut], datas[:cut])
+            if cut < len(index):
+                after[key] = (index[cut:], times[cut:], datas[cut:])
+        if before:
+            self._process(before)
+        self.finish()
+        self.runs.append((self.run_start_row, self.imu))
+        self.run_start_row = self.spool.columns["imu_sample_counter"][2]
+        self.state = {m.name: _MessageState() for m in self.messages}
+        self.imu, self.latest_sync, self.carry = None, None, {}
+        return after
 
     def _process(self, groups: dict[int, tuple[list, list, list]]) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
@@ -451,6 +540,10 @@ class LogDecoder:
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
         payloads, index, times = payloads[crc_good], index[crc_good], times[crc_good]
+        in_range = _within_tables(layout, payloads, self.allowed[layout.name])
+        if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
+            counts.range_errors += int(np.count_nonzero(~in_range))
+            payloads, index, times = payloads[in_range], index[in_range], times[in_range]
         counter_signal = layout.signal("Counter")
         counter = counter_signal.decode(payloads)
         state = self.state[layout.name]
@@ -609,6 +702,36 @@ class LogDecoder:
             self._imu({}, {}, final=True)
 
 
+def _allowed_values(message) -> dict[str, np.ndarray | tuple[float, float]]:
+    """{signal: the values its value table names, or its (minimum, maximum)} for the signals
+    whose raw range holds values the DBC does not allow (value tables; integer ranges)."""
+    allowed: dict[str, np.ndarray | tuple[float, float]] = {}
+    for signal in message.signals:
+        if signal.choices:
+            allowed[signal.name] = np.array(sorted(int(v) for v in signal.choices), np.int64)
+        elif (not signal.is_float and signal.scale == 1 and signal.offset == 0
+              and signal.minimum is not None and signal.maximum is not None):
+            raw_low = -(1 << (signal.length - 1)) if signal.is_signed else 0
+            raw_high = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
+            if signal.minimum > raw_low or signal.maximum < raw_high:
+                allowed[signal.name] = (signal.minimum, signal.maximum)
+    return allowed
+
+
+def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:
+    """Bool mask of the payloads whose every value is one the DBC allows (``_allowed_values``)."""
+    ok = np.ones(len(payloads), bool)
+    if not len(payloads):
+        return ok
+    for name, rule in allowed.items():
+        values = layout.signal(name).decode(payloads)
+        if isinstance(rule, tuple):
+            ok &= (values >= rule[0]) & (values <= rule[1])
+        else:
+            ok &= np.isin(values, rule)
+    return ok
+
+
 def _imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
     """dtype and trailing shape of every spooled IMU column (imu_time_s is derived)."""
     return {"imu_sample_counter": ("int64", ()), "imu_rx_time_s": ("float64", ()),
@@ -617,19 +740,34 @@ def _imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
             "gimbal_outer_deg": ("float64", ()), "gimbal_inner_deg": ("float64", ())}
 
 
-def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages: bool = True) -> DecodeSummary:
+def output_paths(out_path: str | Path) -> list[Path]:
+    """The files ``decode_log`` writes for ``out_path`` whatever the log holds: OUT.npz, or
+    OUT.imu.csv, OUT.gaps.csv, OUT.summary.csv (OUT.<Message>.csv come on top, per message)."""
+    out_path = Path(out_path)
+    if out_path.suffix.lower() not in (".npz", ".csv"):
+        raise UsageError(f"-o {out_path}: the output must end in .npz or .csv")
+    if out_path.suffix.lower() == ".npz":
+        return [out_path]
+    base = out_path.with_suffix("")
+    return [base.with_name(f"{base.name}.{table}.csv") for table in ("imu", "gaps", "summary")]
+
+
+def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages: bool = True,
+               outputs: OutputSet | None = None) -> DecodeSummary:
     """Decode ``log_path`` into ``out_path`` (``.npz``, or ``.csv`` for one CSV per table).
 
     A log that stops early (``LogReadError``) is decoded up to there, the outputs are
-    written and ``summary.stopped_at`` says where and why. Each output is written to a
-    temporary name and renamed when complete, so nothing half-written replaces a file.
+    written and ``summary.stopped_at`` says where and why; a log of which no frame could
+    be read is a ``CommandError`` and nothing is written. The files go through
+    ``outputs`` (``host_tools.outputs``: temporaries, replaced on success; the caller
+    has added ``output_paths(out_path)``); without it, one is made and committed here.
     """
     out_path = Path(out_path)
-    kind = out_path.suffix.lower()
-    if kind not in (".npz", ".csv"):
-        raise UsageError(f"{out_path}: the output must end in .npz or .csv")
-    if not out_path.parent.is_dir():
-        raise UsageError(f"{out_path.parent}: no such directory")
+    if outputs is None:
+        with OutputSet(inputs=[log_path]) as own:
+            for path in output_paths(out_path):
+                own.add(path, "-o")
+            return decode_log(log_path, out_path, db, keep_imu_messages, own)
     try:
         spool_dir = tempfile.TemporaryDirectory(dir=out_path.parent, prefix=f".{out_path.name}.")
     except OSError as exc:
@@ -644,34 +782,50 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
         except LogReadError as exc:
             decoder.summary.stopped_at = str(exc)
         decoder.finish()
+        decoder.runs.append((decoder.run_start_row, decoder.imu))
         summary = decoder.summary
-        gaps = _gap_table(spool, decoder.imu)
+        if summary.frames_read == 0:
+            why = f": {summary.stopped_at}" if summary.stopped_at else " (an empty log)"
+            raise CommandError(f"{log_path}: no frame could be read{why}; nothing written")
+        if summary.backward_steps:
+            summary.warnings.append(f"timestamps go back {summary.backward_steps} times: the frames are out of "
+                                    "order (a reversed, shuffled or merged log?); decoded in file order")
+        gaps = _gap_table(spool, decoder.runs)
         summary.samples = spool.columns["imu_sample_counter"][2]
         summary.gaps = len(gaps[0])
         summary.missing_by_reason = {r: int(gaps[1][gaps[2] == r].sum()) for r in ("lost", "crc", "counter")}
         scalars = _scalars(db, summary, gaps)
-        if kind == ".npz":
-            summary.outputs = [_write_npz(out_path, scalars, spool, summary.imu_rate_hz)]
+        scalars["imu_run_start"] = np.array([row for row, _ in decoder.runs], np.int64)
+        scalars["reboot_frame_index"] = np.array([r[0] for r in summary.reboots], np.int64)
+        scalars["reboot_time_s"] = np.array([r[1] for r in summary.reboots], np.float64)
+        if out_path.suffix.lower() == ".npz":
+            _write_npz(outputs.temporary(out_path), scalars, spool, summary.imu_rate_hz)
+            summary.outputs = [out_path]
         else:
-            summary.outputs = _write_csvs(out_path, scalars, spool, summary.imu_rate_hz)
+            summary.outputs = _write_csvs(out_path, scalars, spool, summary.imu_rate_hz, outputs)
     return summary
 
 
-def _gap_table(spool: _Spool, imu: _ImuAssembler | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if imu is None:
-        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0, "<U7")
-    crc = np.unique(np.concatenate(imu.crc)) if imu.crc else np.empty(0, np.int64)
-    partial = np.unique(np.concatenate(imu.partial)) if imu.partial else np.empty(0, np.int64)
-    rows = list(_merge_runs(_gap_rows(spool.blocks("imu_sample_counter"), crc, partial)))
+def _gap_table(spool: _Spool, runs: list[tuple[int, _ImuAssembler | None]]):
+    """(start counter, length, reason, run) of every gap, run by run (counters restart at a reboot)."""
+    rows = []
+    ends = [start for start, _ in runs[1:]] + [spool.columns["imu_sample_counter"][2]]
+    for run, ((start, imu), stop) in enumerate(zip(runs, ends)):
+        if imu is None:
+            continue
+        crc = np.unique(np.concatenate(imu.crc)) if imu.crc else np.empty(0, np.int64)
+        partial = np.unique(np.concatenate(imu.partial)) if imu.partial else np.empty(0, np.int64)
+        counters = spool.blocks("imu_sample_counter", start=start, stop=stop)
+        rows += [(*r, run) for r in _merge_runs(_gap_rows(counters, crc, partial))]
     return (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
-            np.array([r[2] for r in rows], "<U7"))
+            np.array([r[2] for r in rows], "<U7"), np.array([r[3] for r in rows], np.int64))
 
 
 def _scalars(db, summary: DecodeSummary, gaps) -> dict[str, np.ndarray]:
     out = {"imu_rate_hz": np.float64(summary.imu_rate_hz), "imu_format": np.array(summary.imu_format),
-           "gap_start_counter": gaps[0], "gap_length": gaps[1], "gap_reason": gaps[2]}
+           "gap_start_counter": gaps[0], "gap_length": gaps[1], "gap_reason": gaps[2], "gap_run": gaps[3]}
     for name, c in summary.integrity.items():
-        for key in ("frames", "crc_errors", "counter_errors", "length_errors", "repeated"):
+        for key in ("frames", "crc_errors", "counter_errors", "length_errors", "repeated", "range_errors"):
             out[f"integrity.{name}.{key}"] = np.int64(getattr(c, key))
     ids = sorted(summary.unknown)
     out["unknown_ids"] = np.array(ids, np.int64)
@@ -705,9 +859,9 @@ def _shape(spool: _Spool, key: str) -> tuple[np.dtype, tuple[int, ...]]:
 
 
 def _write_npz(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_hz: float) -> Path:
-    """An ``np.load``-able .npz (stored, zip64), each spooled column streamed in blocks."""
-    partial = path.with_name(path.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+    """An ``np.load``-able .npz (stored, zip64) at ``path`` (a temporary), each spooled column
+    streamed in blocks."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
         for key, value in scalars.items():
             with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asarray(value), allow_pickle=False)
@@ -722,7 +876,6 @@ def _write_npz(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_h
                 else:
                     with open(spool.raw_file(key), "rb") as raw:
                         shutil.copyfileobj(raw, f, 16 << 20)
-    os.replace(partial, path)
     return path
 
 
@@ -736,31 +889,30 @@ _IMU_CSV = (("imu_sample_counter", ["sample_counter"]), ("imu_time_s", ["time_s"
 
 
 def _write_table_csv(path: Path, header: list[str], keys: list[str], spool: _Spool, rate_hz: float) -> Path:
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "w", newline="") as f:
+    with open(path, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         streams = [_column_blocks(spool, key, rate_hz) for key in keys]
         for blocks in zip(*streams):
             columns = [b.reshape(len(b), -1) for b in blocks]
             formats = [("%d" if c.dtype.kind in "biu" else "%.17g") for c in columns for _ in range(c.shape[1])]
             np.savetxt(f, np.hstack([c.astype(np.float64) for c in columns]), fmt=formats, delimiter=",")
-    os.replace(partial, path)
     return path
 
 
-def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_hz: float) -> list[Path]:
-    """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars)."""
+def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_hz: float,
+                outputs: OutputSet) -> list[Path]:
+    """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars), each
+    written to its temporary in ``outputs`` (the per-message ones added here)."""
+    imu, gaps, summary = output_paths(path)
     base = path.with_suffix("")
-    written = [_write_table_csv(base.with_name(base.name + ".imu.csv"), [h for _, hs in _IMU_CSV for h in hs],
-                                [k for k, _ in _IMU_CSV], spool, rate_hz)]
-    gaps = base.with_name(base.name + ".gaps.csv")
-    with open(gaps.with_name(gaps.name + ".partial"), "w", newline="") as f:
+    _write_table_csv(outputs.temporary(imu), [h for _, hs in _IMU_CSV for h in hs], [k for k, _ in _IMU_CSV],
+                     spool, rate_hz)
+    with open(outputs.temporary(gaps), "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["start_counter", "length", "reason"])
+        writer.writerow(["start_counter", "length", "reason", "run"])
         writer.writerows(zip(scalars["gap_start_counter"].tolist(), scalars["gap_length"].tolist(),
-                             scalars["gap_reason"].tolist()))
-    os.replace(gaps.with_name(gaps.name + ".partial"), gaps)
-    written.append(gaps)
+                             scalars["gap_reason"].tolist(), scalars["gap_run"].tolist()))
+    written = [imu, gaps]
     messages: dict[str, list[str]] = {}
     for key in spool.columns:
         if key.startswith("msg."):
@@ -768,10 +920,10 @@ def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_
             messages.setdefault(name, []).append(signal)
     for name, signals in messages.items():
         ordered = ["time_s"] + [s for s in signals if s != "time_s"]
-        written.append(_write_table_csv(base.with_name(f"{base.name}.{name}.csv"), ordered,
-                                        [f"msg.{name}.{s}" for s in ordered], spool, rate_hz))
-    summary = base.with_name(base.name + ".summary.csv")
-    with open(summary.with_name(summary.name + ".partial"), "w", newline="") as f:
+        table = outputs.add(base.with_name(f"{base.name}.{name}.csv"), "-o")
+        _write_table_csv(outputs.temporary(table), ordered, [f"msg.{name}.{s}" for s in ordered], spool, rate_hz)
+        written.append(table)
+    with open(outputs.temporary(summary), "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["key", "value"])
         for key, value in scalars.items():
@@ -779,7 +931,8 @@ def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: _Spool, rate_
                 writer.writerow([key, value.item()])
         for frame_id, count in zip(scalars["unknown_ids"].tolist(), scalars["unknown_counts"].tolist()):
             writer.writerow([f"unknown.0x{frame_id:X}", count])
-    os.replace(summary.with_name(summary.name + ".partial"), summary)
+        for key in ("imu_run_start", "reboot_frame_index", "reboot_time_s"):
+            writer.writerow([key, " ".join(map(str, scalars[key].tolist()))])
     written.append(summary)
     return written
 
@@ -795,6 +948,7 @@ def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:
         out = Path(tmp) / "decoded.npz"
         summary = decode_log(log_path, out, db)
         if summary.stopped_at:
-            raise CommandError(f"{log_path}: {summary.stopped_at}")
+            raise CommandError(f"{log_path}: {summary.stopped_at}; `rins-host decode {log_path} -o OUT.npz` "
+                               "keeps what was read, and nav reads that")
         with np.load(out, allow_pickle=False) as npz:
             return {key: npz[key] for key in npz.files}

@@ -85,3 +85,10 @@ def test_wrong_payload_width_and_multiplexed_messages_are_refused():
     muxed = Signal("A", 8, 8, multiplexer_ids=[1], multiplexer_signal="Mux")
     with pytest.raises(ValueError, match="multiplexed"):
         MessageLayout.from_cantools(Message(0x1, "M", 8, [mux, muxed], strict=False))
+
+
+def test_an_empty_batch_decodes_to_empty_columns():
+    """Issue 16: an ImuFd batch left empty by the length/CRC checks crashed the strided view."""
+    layout = MessageLayout.from_cantools(DB.get_message_by_name("ImuFd"))
+    columns = layout.decode(np.zeros((0, layout.length), np.uint8))
+    assert all(values.shape == (0,) for values in columns.values())

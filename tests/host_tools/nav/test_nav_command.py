@@ -95,9 +95,9 @@ def test_gap_beyond_rule_refused_and_earlier_output_kept(tmp_path, capsys, decod
 
 @pytest.mark.parametrize("argv, message", [
     (["--model", "kalman"], "--model 'kalman': choose from"),
-    (["--lat", "95"], "--lat 95.0: must be > -90 and < 90"),
-    (["--interval", "0"], "--interval 0.0: must be > 0"),
-    (["--plot", "x.jpg"], "must be a .png file"),
+    (["--lat", "95"], "argument --lat: must be a finite number > -90 and < 90"),
+    (["--interval", "0"], "argument --interval: must be a finite number > 0"),
+    (["--plot", "x.jpg"], "--plot x.jpg: must end in .png"),
 ])
 def test_bad_arguments(tmp_path, capsys, decoded, argv, message):
     path, _, _ = decoded

@@ -187,7 +187,7 @@ def test_csv_output_holds_the_same_tables(tmp_path):
     np.testing.assert_array_equal(imu["dtheta_y_rad"], ref["imu_dtheta_rad"][:, 1])
     np.testing.assert_array_equal(imu["time_s"], ref["imu_time_s"])
     gaps = (tmp_path / "run.gaps.csv").read_text().splitlines()
-    assert gaps == ["start_counter,length,reason", "250,1,lost"]
+    assert gaps == ["start_counter,length,reason,run", "250,1,lost,0"]
     assert (tmp_path / "run.ImuSync.csv").exists() and (tmp_path / "run.summary.csv").exists()
     assert "integrity.ImuClassicX.frames,499" in (tmp_path / "run.summary.csv").read_text()
 

@@ -29,9 +29,14 @@ flushed to the operating system at least every ``flush_interval_s``):
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib.util
+import logging
 import os
+import re
 import struct
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -205,16 +210,22 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     elif suffix == ".blf":
         tail_problem = _blf_tail_problem(path)
 
+    _check_content(path, suffix)
     count = 0
     last_time_s = None
-    try:
-        reader = can.LogReader(path)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
-    except Exception as exc:  # any failure of a third-party parser means a corrupt log
-        raise LogReadError(0, None, _describe(exc)) from None
+    failure = None
+    with _quiet_finalizers():
+        try:
+            reader = can.LogReader(path)
+        except OSError as exc:
+            raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
+        except Exception as exc:  # any failure of a third-party parser means a corrupt log
+            failure = _describe(exc)
+    if failure is not None:
+        raise LogReadError(0, None, failure)
     frames = iter(reader)
     pending = None  # held back one frame: a cut last line must not be yielded
+    library_errors = _LibraryErrors()
     try:
         while True:
             try:
@@ -232,7 +243,14 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
                 count, last_time_s = count + 1, pending.timestamp
             pending = msg
     finally:
-        reader.stop()
+        library_errors.close()
+        with _quiet_finalizers():
+            reader.stop()
+    if pending is not None and library_errors.first:
+        yield pending
+        count, last_time_s, pending = count + 1, pending.timestamp, None
+    if library_errors.first:
+        raise LogReadError(count, last_time_s, f"the reader skipped a damaged part: {library_errors.first}")
     if pending is not None:
         if suffix in TEXT_SUFFIXES and tail_problem:
             raise LogReadError(count, last_time_s, tail_problem)
@@ -240,6 +258,85 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
         count, last_time_s = count + 1, pending.timestamp
     if tail_problem:
         raise LogReadError(count, last_time_s, tail_problem)
+
+
+#: What the first bytes of each log format look like (text formats: the first non-blank line).
+_SIGNATURES = (
+    (".blf", "a Vector BLF", lambda head, line: head.startswith(b"LOGG")),
+    (".mf4", "an ASAM MDF", lambda head, line: head.startswith(b"MDF ")),
+    (".log", "a candump -L", lambda head, line: re.match(r"\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#", line)),
+    (".csv", "a python-can CSV", lambda head, line: line.lower().startswith("timestamp,arbitration_id")),
+    (".asc", "a Vector ASC", lambda head, line: re.match(r"(date |base |// version|internal events)", line)),
+    (".trc", "a PEAK TRC", lambda head, line: line.startswith(";$FILEVERSION")),
+)
+
+
+def sniff_format(path: Path) -> tuple[str, str] | None:
+    """(suffix, name) of the log format ``path``'s first bytes show, or None when they show none."""
+    with path.open("rb") as f:
+        head = f.read(4096)
+    text = head.decode("latin-1").lstrip("\ufeff\xef\xbb\xbf")
+    line = next((x.strip() for x in text.splitlines() if x.strip()), "")
+    for suffix, name, looks_like in _SIGNATURES:
+        if looks_like(head, line):
+            return suffix, name
+    return None
+
+
+def _check_content(path: Path, suffix: str) -> None:
+    """UsageError when the content is another log format than the suffix says (python-can
+    would read it as its suffix's format: an ASC reader skips every candump line)."""
+    found = path.stat().st_size and sniff_format(path)
+    if found and found[0] != suffix:
+        raise UsageError(f"{path}: the content is {found[1]} log, not {suffix} (format mismatch): "
+                         f"name it {path.with_suffix(found[0]).name}")
+
+
+class _LibraryErrors(logging.Handler):
+    """Errors a reader library logs instead of raising (asammdf on a damaged block), kept
+    here instead of printed with a traceback by logging's last resort."""
+
+    LOGGERS = ("asammdf",)
+
+    def __init__(self):
+        super().__init__(logging.ERROR)
+        self.first: str | None = None
+        self._saved = []
+        for name in self.LOGGERS:
+            logger = logging.getLogger(name)
+            self._saved.append((logger, logger.propagate))
+            logger.addHandler(self)
+            logger.propagate = False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.first is None:
+            self.first = record.getMessage().splitlines()[0]
+
+    def close(self) -> None:
+        for logger, propagate in self._saved:
+            logger.removeHandler(self)
+            logger.propagate = propagate
+        self._saved = []
+        super().close()
+
+
+@contextlib.contextmanager
+def _quiet_finalizers():
+    """Silence the "Exception ignored in ...__del__" of a reader library's half-built objects
+    (asammdf's MDF4 on a truncated file), and collect them here; other objects keep the hook."""
+    previous = sys.unraisablehook
+
+    def hook(info):
+        module = getattr(info.object, "__module__", None) or type(info.object).__module__
+        if not str(module).startswith("asammdf"):
+            previous(info)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = previous
 
 
 def _describe(exc: Exception) -> str:

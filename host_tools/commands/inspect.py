@@ -9,6 +9,7 @@ from pathlib import Path
 
 import can
 
+from host_tools.arguments import number
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, bus_requested, close_bus, open_bus, stop_on_signals
 from host_tools.canbus.logs import LogReadError, read_log
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
@@ -25,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", nargs="?", type=Path, metavar="LOG",
                         help="a log file (.asc .blf .log .csv .mf4); omit it and give --interface to inspect live")
     add_bus_arguments(parser)
-    parser.add_argument("--duration", type=float, metavar="S",
+    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="S",
                         help=f"live: listen for S s of wall time (default {LIVE_DURATION_S:g}; Ctrl-C ends it early)")
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the DBC (default: %(default)s)")
     parser.epilog = (
@@ -46,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def print_report(report: InspectReport, source: str) -> None:
     """The report as text, on stdout."""
     print(f"{source}: {report.frames} frames over {report.span_s:.3f} s")
+    for line in report.notes():
+        print(line)
     note = report.speed_note()
     if note:
         print(note)
@@ -90,8 +93,6 @@ def _inspect_live(args, stats: TrafficStats) -> None:
 
 
 def run(args) -> int:
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError(f"--duration {args.duration:g}: must be > 0")
     live = bus_requested(args)
     if live == (args.log is not None):
         raise UsageError("give either a LOG file or a bus (--interface IFACE --channel CH), not both"

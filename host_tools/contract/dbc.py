@@ -64,6 +64,31 @@ def load_user_database(path: str | Path) -> cantools.database.can.Database:
     return db
 
 
+def allowed_values(message) -> dict[str, frozenset[int] | tuple[float, float]]:
+    """{signal: the raw values its value table names (a frozenset), or its (minimum, maximum)}
+    for the signals of ``message`` whose raw range holds values the DBC does not allow: value
+    tables, and integer signals (scale 1, offset 0) with a narrower range. A frame with
+    another value passed its CRC by chance: it is corrupt."""
+    allowed: dict[str, frozenset[int] | tuple[float, float]] = {}
+    for signal in message.signals:
+        if signal.choices:
+            allowed[signal.name] = frozenset(int(v) for v in signal.choices)
+        elif (not signal.is_float and signal.scale == 1 and signal.offset == 0
+              and signal.minimum is not None and signal.maximum is not None):
+            raw_low = -(1 << (signal.length - 1)) if signal.is_signed else 0
+            raw_high = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
+            if signal.minimum > raw_low or signal.maximum < raw_high:
+                allowed[signal.name] = (float(signal.minimum), float(signal.maximum))
+    return allowed
+
+
+def within_tables(raw: dict, allowed: dict) -> bool:
+    """True when the raw signal values of one frame (``message.decode(..., scaling=False)``)
+    are all allowed (``allowed_values``)."""
+    return all(rule[0] <= raw[name] <= rule[1] if isinstance(rule, tuple) else int(raw[name]) in rule
+               for name, rule in allowed.items())
+
+
 def builtin_sequence_ids(db) -> dict[str, int]:
     """{name: SequenceId} of the device's built-in sequences: HostCommand.SequenceId's value
     table without 0 (UPLOADED, the sequence last uploaded, which is not a name a user gives)."""

@@ -16,15 +16,20 @@ so segment boundaries are known to one status period (100 ms of device time).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, replace
 
 import can
 
+from host_tools.contract.dbc import allowed_values, within_tables
 from host_tools.contract.e2e import crc_ok
 
 #: The DeviceStatus fault bits, in DBC order.
 FAULT_SIGNALS = ("FaultWatchdog", "FaultTravelLimit", "FaultImuSaturation", "FaultTxFailure", "FaultBusOff")
 CLASSIC_COUNTER_MODULUS = 1 << 12  # ImuClassic* Counter: low 12 bits of the sample counter
+#: A full sample counter this far behind the latest one: the device started counting again
+#: (a reboot, or a log appended to itself), not an old sample arriving late.
+REBOOT_DROP_SAMPLES = 128
 
 
 class DeviceClock:
@@ -38,13 +43,21 @@ class DeviceClock:
     def __init__(self) -> None:
         self.rate_hz: float | None = None
         self.sample_counter: int | None = None
-        self._first: tuple[float, int] | None = None  # (wall_s, counter) of the first sample seen
+        self._first: tuple[float, int] | None = None  # (wall_s, counter) of the first sample of this run
         self._last: tuple[float, int] | None = None
+        self.reboots: list[tuple[float, int, int]] = []   # (wall_s, counter before, counter after)
+        self._earlier_runs = (0, 0.0)                    # samples and wall s of the runs before a reboot
 
     def on_full_counter(self, counter: int, wall_s: float, rate_hz: float | None = None) -> None:
         if rate_hz:
             self.rate_hz = float(rate_hz)
-        self._set(int(counter), wall_s)
+        counter = int(counter)
+        if self.sample_counter is not None and counter + REBOOT_DROP_SAMPLES < self.sample_counter:
+            self.reboots.append((wall_s, self.sample_counter, counter))
+            samples, wall = self._earlier_runs
+            self._earlier_runs = (samples + self._last[1] - self._first[1], wall + self._last[0] - self._first[0])
+            self.sample_counter, self._first = None, None     # device time starts again
+        self._set(counter, wall_s)
 
     def on_classic_counter(self, low_bits: int, wall_s: float) -> None:
         if self.sample_counter is None:
@@ -70,14 +83,15 @@ class DeviceClock:
         return self.sample_counter / self.rate_hz
 
     def device_span_s(self) -> float | None:
-        """Device time elapsed between the first and the latest sample seen, s."""
+        """Device time elapsed between the first and the latest sample seen, s (the runs
+        between reboots added up)."""
         if self.rate_hz is None or self._first is None:
             return None
-        return (self._last[1] - self._first[1]) / self.rate_hz
+        return (self._earlier_runs[0] + self._last[1] - self._first[1]) / self.rate_hz
 
     def wall_span_s(self) -> float | None:
-        """Wall time elapsed between the first and the latest sample seen, s."""
-        return None if self._first is None else self._last[0] - self._first[0]
+        """Wall time over the same runs, s (the outage of a reboot left out)."""
+        return None if self._first is None else self._earlier_runs[1] + self._last[0] - self._first[0]
 
     def speed_ratio(self) -> float | None:
         """Device time per wall time over the samples seen (1.0 for a real-time device)."""
@@ -226,8 +240,22 @@ def _fmt_s(value: float | None) -> str:
 
 
 def is_intact(message, msg: can.Message) -> bool:
-    """True when ``msg`` has the length of the DBC ``message`` and a Crc that passes the rule."""
-    return len(msg.data) == message.length and crc_ok(msg.arbitration_id, msg.data)
+    """True when ``msg`` has the length of the DBC ``message``, a Crc that passes the rule and
+    only values the DBC allows (a frame that passed the CRC by chance is corrupt all the same)."""
+    if len(msg.data) != message.length or not crc_ok(msg.arbitration_id, msg.data):
+        return False
+    allowed = _allowed(message)
+    return not allowed or within_tables(message.decode(msg.data, decode_choices=False, scaling=False), allowed)
+
+
+_ALLOWED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _allowed(message) -> dict:
+    """``allowed_values`` of a cantools message, computed once per message."""
+    if message not in _ALLOWED:
+        _ALLOWED[message] = allowed_values(message)
+    return _ALLOWED[message]
 
 
 class DeviceObserver:

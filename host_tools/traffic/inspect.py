@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from host_tools.contract.dbc import allowed_values, within_tables
 from host_tools.contract.e2e import batch_crc_ok
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
@@ -59,6 +60,8 @@ class MessageStats:
     frames: int = 0
     bus_time_s: float = 0.0      # worst-case bus time of its frames
     corrupt: int = 0
+    out_of_table: int = 0        # of the corrupt: CRC good, a value outside the DBC's value tables or range
+    backward_steps: int = 0      # periods < 0 (the clock stepped back), left out of the rates and jitter
     counter_errors: int = 0
     lost: int = 0
     gaps: int = 0
@@ -72,9 +75,10 @@ class MessageStats:
 
     @property
     def rate_hz(self) -> float | None:
-        if self.frames < 2 or self.last_s == self.first_s:
+        """Frames per second: 1 / mean period (= (frames - 1) / (last - first) while time runs forward)."""
+        if not self._period_n or self._period_mean <= 0:
             return None
-        return (self.frames - 1) / (self.last_s - self.first_s)
+        return 1.0 / self._period_mean
 
     @property
     def mean_period_s(self) -> float | None:
@@ -97,6 +101,10 @@ class MessageStats:
         return float(deviation[order][np.searchsorted(cumulative, 0.99 * cumulative[-1])])
 
     def add_periods(self, periods_s: np.ndarray) -> None:
+        back = periods_s < 0
+        if back.any():               # the clock stepped back: no period there
+            self.backward_steps += int(back.sum())
+            periods_s = periods_s[~back]
         if periods_s.size == 0:
             return
         n_a, n_b = self._period_n, periods_s.size
@@ -155,10 +163,32 @@ class InspectReport:
     bitrate: float
     data_bitrate: float
     db: object
+    forward_span_s: float = 0.0      # the timestamps' forward steps added up
+    backward_steps: int = 0          # places where a timestamp is before the one before it
+    largest_step_back_s: float = 0.0
 
     @property
     def span_s(self) -> float:
-        return 0.0 if self.first_s is None else self.last_s - self.first_s
+        """Wall time the stream covers, s: its forward steps (a clock stepping back adds nothing)."""
+        return self.forward_span_s
+
+    def notes(self) -> list[str]:
+        """Warnings about the stream itself: the clock stepping back, reboots, out-of-table values."""
+        lines = []
+        if self.backward_steps:
+            lines.append(f"note: the wall clock steps back {self.backward_steps} times (largest "
+                         f"{self.largest_step_back_s:.3f} s): frames out of order, or the recorder's clock set back; "
+                         "rates, periods, jitter and load count only the forward steps")
+        for wall_s, before, after in self.observer.clock.reboots[:5]:
+            lines.append(f"note: device reboot at t={wall_s:.3f} s (sample counter {before} -> {after}): "
+                         "device time starts again; the outage is left out of the device's speed")
+        if len(self.observer.clock.reboots) > 5:
+            lines.append(f"note: {len(self.observer.clock.reboots)} device reboots in all")
+        odd = sum(m.out_of_table for m in self.messages)
+        if odd:
+            lines.append(f"note: {odd} frames passed the CRC with values out of the DBC's value tables or ranges: "
+                         "counted as corrupt, left out of the timeline")
+        return lines
 
     def by_name(self, name: str) -> MessageStats:
         return next(m for m in self.messages if m.name == name)
@@ -262,6 +292,10 @@ class TrafficStats:
         self._frames = 0
         self._first_s: float | None = None
         self._last_s: float | None = None
+        self._forward_span_s = 0.0
+        self._backward_steps = 0
+        self._largest_step_back_s = 0.0
+        self._allowed = {m.frame_id: allowed_values(m) for m in db.messages}
 
     def __call__(self, msg: can.Message) -> None:
         self._pending.append(msg)
@@ -275,6 +309,12 @@ class TrafficStats:
         if not frames:
             return
         self._frames += len(frames)
+        times = np.fromiter((f.timestamp for f in frames), np.float64, len(frames))
+        steps = np.diff(times if self._last_s is None else np.concatenate(([self._last_s], times)))
+        self._forward_span_s += float(steps[steps > 0].sum())
+        if (steps < 0).any():
+            self._backward_steps += int((steps < 0).sum())
+            self._largest_step_back_s = max(self._largest_step_back_s, float(-steps.min()))
         if self._first_s is None:
             self._first_s = frames[0].timestamp
         self._last_s = frames[-1].timestamp
@@ -316,8 +356,13 @@ class TrafficStats:
             good = np.flatnonzero(right_length)
             payloads = np.frombuffer(b"".join(bytes(frames[i].data) for i in good), np.uint8).reshape(-1, stats.length)
             intact[good] = batch_crc_ok(frame_id, payloads)
+            allowed = self._allowed[frame_id]
             for i in np.flatnonzero(intact):
-                counters[i] = message.decode(frames[i].data, decode_choices=False, scaling=False)["Counter"]
+                raw = message.decode(frames[i].data, decode_choices=False, scaling=False)
+                if allowed and not within_tables(raw, allowed):
+                    intact[i] = False           # passed the CRC by chance: corrupt, kept out of the timeline
+                    stats.out_of_table += 1
+                counters[i] = raw["Counter"]
         stats.corrupt += int(n - intact.sum())
         stats.add_counters(counters, intact)
         return {index: bool(ok) for index, ok in zip(indices, intact)}
@@ -338,4 +383,6 @@ class TrafficStats:
             first_s=self._first_s, last_s=self._last_s, observer=self.observer,
             bus_time_s=self._unknown_bus_time_s + sum(m.bus_time_s for m in self._stats.values()),
             bitrate=self.bitrate, data_bitrate=self.data_bitrate, db=self.db,
+            forward_span_s=self._forward_span_s, backward_steps=self._backward_steps,
+            largest_step_back_s=self._largest_step_back_s,
         )

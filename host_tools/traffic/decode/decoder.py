@@ -47,9 +47,10 @@ import can
 import numpy as np
 
 from host_tools.canbus.logs import LogReadError, read_log
-from host_tools.contract.dbc import load_database
+from host_tools.contract.dbc import allowed_values, load_database
 from host_tools.contract.e2e import batch_crc_ok, counter_errors, crc_ok
 from host_tools.contract.layouts import MessageLayout, database_layouts
+from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.outputs import OutputSet
 
@@ -57,7 +58,6 @@ CHUNK_FRAMES = 200_000
 SYNC_WINDOW_SAMPLES = 64      # frames of samples up to this far before an ImuSync may still follow it
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
 HOLD_SAMPLES = 4096           # a sample this far behind the newest one is final even if a stream stalls
-REBOOT_DROP_SAMPLES = 2 * SYNC_WINDOW_SAMPLES  # an ImuSync this far behind the one before: the device rebooted
 SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when assembling the output
 
 IMU_FORMATS = {
@@ -403,7 +403,7 @@ class LogDecoder:
         self.latest_sync: int | None = None
         self.carry: dict[str, tuple[dict[str, np.ndarray], np.ndarray]] = {}
         self.frame_index = 0
-        self.allowed = {m.name: _allowed_values(m) for m in db.messages}
+        self.allowed = {m.name: allowed_values(m) for m in db.messages}
         self.messages = list(db.messages)
         sync = self.by_name["ImuSync"]
         self.sync_key, self.sync_length = sync.frame_id, sync.length
@@ -702,24 +702,8 @@ class LogDecoder:
             self._imu({}, {}, final=True)
 
 
-def _allowed_values(message) -> dict[str, np.ndarray | tuple[float, float]]:
-    """{signal: the values its value table names, or its (minimum, maximum)} for the signals
-    whose raw range holds values the DBC does not allow (value tables; integer ranges)."""
-    allowed: dict[str, np.ndarray | tuple[float, float]] = {}
-    for signal in message.signals:
-        if signal.choices:
-            allowed[signal.name] = np.array(sorted(int(v) for v in signal.choices), np.int64)
-        elif (not signal.is_float and signal.scale == 1 and signal.offset == 0
-              and signal.minimum is not None and signal.maximum is not None):
-            raw_low = -(1 << (signal.length - 1)) if signal.is_signed else 0
-            raw_high = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
-            if signal.minimum > raw_low or signal.maximum < raw_high:
-                allowed[signal.name] = (signal.minimum, signal.maximum)
-    return allowed
-
-
 def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:
-    """Bool mask of the payloads whose every value is one the DBC allows (``_allowed_values``)."""
+    """Bool mask of the payloads whose every value is one the DBC allows (``contract.dbc.allowed_values``)."""
     ok = np.ones(len(payloads), bool)
     if not len(payloads):
         return ok
@@ -728,7 +712,7 @@ def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -
         if isinstance(rule, tuple):
             ok &= (values >= rule[0]) & (values <= rule[1])
         else:
-            ok &= np.isin(values, rule)
+            ok &= np.isin(values, np.fromiter(rule, np.int64))
     return ok
 
 

@@ -95,6 +95,14 @@ class OutputSet:
         """Where to write the output ``path`` (added before)."""
         return self._temporary[Path(path)]
 
+    def commit_now(self, path: str | os.PathLike) -> None:
+        """Replace ``path`` by its temporary at once (a log being written: the writer goes on
+        writing the same file under its final name, so a killed recorder leaves it there)."""
+        final = Path(path)
+        tmp = self._temporary.pop(final, None)
+        if tmp is not None:
+            os.replace(tmp, final)
+
     def mark_empty(self, path: str | os.PathLike) -> None:
         """The result for ``path`` holds nothing: it must not replace an existing file."""
         self._empty.add(Path(path))

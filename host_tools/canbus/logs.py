@@ -88,9 +88,12 @@ class LogRecorder(can.Listener):
     ``on_error`` keeps the notifier alive and remembers the error in ``errors``.
     """
 
-    def __init__(self, path: str | Path, flush_interval_s: float = 1.0):
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0, on_first_frame=None,
+                 name: str | Path | None = None):
         self.path = Path(path)
         self.suffix = log_suffix(self.path)
+        self.name = Path(name) if name is not None else self.path   # what to call it (a temporary's final path)
+        self._on_first_frame = on_first_frame   # called once, after the first frame is written
         self.crash_safe = self.suffix in CRASH_SAFE_SUFFIXES
         try:
             self._writer = can.Logger(self.path)
@@ -114,6 +117,9 @@ class LogRecorder(can.Listener):
                 return
             self._writer.on_message_received(msg)
             self.frames_written += 1
+            if self._on_first_frame is not None:
+                first, self._on_first_frame = self._on_first_frame, None
+                first()
 
     def on_error(self, exc: Exception) -> None:
         """Called by the Notifier when a bus or listener raised: keep recording, remember it."""
@@ -221,6 +227,8 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
             raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
         except Exception as exc:  # any failure of a third-party parser means a corrupt log
             failure = _describe(exc)
+        if failure is not None:
+            gc.collect()            # the half-built reader's finalizer runs here, silenced
     if failure is not None:
         raise LogReadError(0, None, failure)
     frames = iter(reader)
@@ -323,7 +331,7 @@ class _LibraryErrors(logging.Handler):
 @contextlib.contextmanager
 def _quiet_finalizers():
     """Silence the "Exception ignored in ...__del__" of a reader library's half-built objects
-    (asammdf's MDF4 on a truncated file), and collect them here; other objects keep the hook."""
+    (asammdf's MDF4 on a truncated file) while the block runs; other objects keep the hook."""
     previous = sys.unraisablehook
 
     def hook(info):
@@ -335,7 +343,6 @@ def _quiet_finalizers():
     try:
         yield
     finally:
-        gc.collect()
         sys.unraisablehook = previous
 
 

@@ -7,12 +7,15 @@ import json
 import math
 from pathlib import Path
 
+from host_tools.arguments import number
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
-from host_tools.emulation.cases import MARKS_H, Case, error_at, run_cases
+from host_tools.emulation.cases import MARKS_H, Case, check_case_duration, error_at, run_cases
 from host_tools.emulation.seam import load_emulator_config
+from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
+from host_tools.outputs import OutputSet
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "compare"
@@ -28,9 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a built-in sequence (OPT8, OPT16, FLIP_Z) or steps 'Az+ Dz+ ...'; "
                              "repeat for several (default OPT16)")
     parser.add_argument("--fd", action="store_true", help="IMU as CAN FD frames (default classic CAN)")
-    parser.add_argument("--imu-rate", type=int, metavar="HZ",
+    parser.add_argument("--imu-rate", type=number(int, 100, 1000), metavar="HZ",
                         help="IMU output rate, 100 to 1000 Hz (default: the --errors file's, else 200)")
-    parser.add_argument("--seed", type=int, default=1, help="noise seed, the same for every run (default 1)")
+    parser.add_argument("--seed", type=number(int, 0, 2**32 - 1), default=1, help="noise seed, the same for every run (default 1)")
     parser.add_argument("--out", type=Path, default=Path("compare-out"), metavar="DIR",
                         help="logs, decoded data and the table go here (default %(default)s)")
     parser.add_argument("--plot", metavar="PNG", help="plot the errors of every run")
@@ -55,21 +58,30 @@ def _slug(index: int, text: str) -> str:
 
 
 def run(args) -> int:
-    duration_s = parse_duration_s(args.duration)
+    duration_s = check_case_duration(parse_duration_s(args.duration))
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
-    if args.plot is not None and not args.plot.endswith(".png"):
-        raise UsageError(f"--plot {args.plot}: must be a .png file")
+    load_error_config(args.errors)                  # a bad file: one line, before anything runs
     db = load_database()
     sequences = args.sequence or ["OPT16"]
     for text in sequences:
         resolve_sequence(text, db)          # malformed or infeasible: refused before anything runs
     cases = [Case("SINS (fixed at A)", None, "sins")] + [
         Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
-    if args.imu_rate is not None:
-        load_emulator_config(args.errors, rate_hz=args.imu_rate)      # a bad rate: one line, before anything runs
-    results = run_cases(cases, args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                        imu_rate_hz=args.imu_rate)
+    load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
+    with OutputSet(inputs=[args.errors]) as outputs:   # every earlier file is kept unless all of it succeeds
+        staging = outputs.staging_dir(args.out)
+        if args.plot is not None:
+            outputs.add(args.plot, "--plot", suffixes=(".png",))
+        results = run_cases(cases, staging, args.errors, duration_s, fd=args.fd, seed=args.seed,
+                            imu_rate_hz=args.imu_rate)
+        _report(args, results, duration_s, outputs)
+    if args.plot:
+        print(f"plot: {args.plot}")
+    return 0
+
+
+def _report(args, results, duration_s: float, outputs: OutputSet) -> None:
     marks = [h for h in MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
     rows = [{
         "run": r.case.label,
@@ -89,9 +101,7 @@ def run(args) -> int:
         from host_tools.plots import navigation_errors_figure, save_figure
         save_figure(navigation_errors_figure([r.nav for r in results],
                                              f"SINS vs RINS, {args.errors}, {format_duration(duration_s)}"),
-                    args.plot)
-        print(f"plot: {args.plot}")
-    return 0
+                    outputs.temporary(args.plot))
 
 
 def table_lines(rows: list[dict], marks: list[float], duration_s: float, args) -> list[str]:

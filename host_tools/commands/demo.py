@@ -17,12 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from host_tools.arguments import number
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
 from host_tools.emulation.cases import Case, error_at, run_cases
 from host_tools.emulation.seam import load_emulator_config
+from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
+from host_tools.outputs import OutputSet
 from host_tools.sequences.conditions import validate_text
 from host_tools.sequences.motions import resolve_sequence
 
@@ -45,10 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fd", action="store_true", help="IMU as CAN FD frames (default classic CAN)")
     parser.add_argument("--errors", default=str(DEFAULT_ERRORS), metavar="FILE",
                         help="the emulator's TOML (default: config/navgrade.toml, a navigation-grade IMU)")
-    parser.add_argument("--imu-rate", type=int, default=DEMO_IMU_RATE_HZ, metavar="HZ",
+    parser.add_argument("--imu-rate", type=number(int, 100, 1000), default=DEMO_IMU_RATE_HZ, metavar="HZ",
                         help=f"IMU output rate, 100 to 1000 Hz (default {DEMO_IMU_RATE_HZ}, so that the "
                              "1.5 h demo runs in about three minutes on two cores; 200 is the emulator's default)")
-    parser.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
+    parser.add_argument("--seed", type=number(int, 0, 2**32 - 1), default=1, help="noise seed (default 1)")
     parser.add_argument("--out", type=Path, default=Path("demo-out"), metavar="DIR",
                         help="everything is written here (default %(default)s)")
     parser.epilog = """\
@@ -67,22 +70,25 @@ def run(args) -> int:
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
     config = load_emulator_config(args.errors, rate_hz=args.imu_rate)
+    load_error_config(args.errors)
     resolve_sequence(args.sequence, load_database())      # refused before anything runs
-    started = time.monotonic()
-    print(f"demo: {args.sequence} against a fixed IMU, {format_duration(duration_s)} simulated, "
-          f"{'CAN FD' if args.fd else 'classic CAN'} at {config.imu.rate_hz} Hz, errors {args.errors}",
-          flush=True)
-    rins, sins = run_cases([Case(f"RINS {args.sequence}", args.sequence, "rins"),
-                            Case("SINS (fixed at A)", None, "sins")],
-                           args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                           imu_rate_hz=args.imu_rate)
-    summary = _summary(args, duration_s, config, rins, sins, time.monotonic() - started)
-    figures = _figures(args.out, rins, sins)
-    summary["files"] = sorted(p.name for p in args.out.iterdir() if p.is_file()
-                              and p.suffix in (".blf", ".npz", ".png")) + ["summary.md", "summary.json"]
-    text = _markdown(summary)
-    (args.out / "summary.md").write_text(text)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with OutputSet(inputs=[args.errors]) as outputs:      # DIR's earlier files stay unless the whole demo succeeds
+        staging = outputs.staging_dir(args.out)
+        started = time.monotonic()
+        print(f"demo: {args.sequence} against a fixed IMU, {format_duration(duration_s)} simulated, "
+              f"{'CAN FD' if args.fd else 'classic CAN'} at {config.imu.rate_hz} Hz, errors {args.errors}",
+              flush=True)
+        rins, sins = run_cases([Case(f"RINS {args.sequence}", args.sequence, "rins"),
+                                Case("SINS (fixed at A)", None, "sins")],
+                               staging, args.errors, duration_s, fd=args.fd, seed=args.seed,
+                               imu_rate_hz=args.imu_rate)
+        summary = _summary(args, duration_s, config, rins, sins, time.monotonic() - started)
+        figures = _figures(staging, rins, sins)
+        summary["files"] = sorted(p.name for p in staging.iterdir() if p.is_file()
+                                  and p.suffix in (".blf", ".npz", ".png")) + ["summary.md", "summary.json"]
+        text = _markdown(summary)
+        (staging / "summary.md").write_text(text)
+        (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(text)
     print(f"wrote {args.out}/: " + ", ".join(summary["files"]) + f" ({len(figures)} plots)")
     return 0

@@ -9,9 +9,11 @@ from pathlib import Path
 
 import can
 
+from host_tools.arguments import number
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
 from host_tools.canbus.logs import LogRecorder, log_suffix
-from host_tools.exceptions import CommandError, UsageError
+from host_tools.exceptions import CommandError
+from host_tools.outputs import OutputSet
 
 NAME = "record"
 HELP = "record every frame of a bus to a log (.asc .blf .log .csv, .mf4 with the extra)"
@@ -21,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="the log to write; its suffix picks the format")
-    parser.add_argument("--duration", type=float, metavar="S",
+    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="S",
                         help="stop after S s of wall time (default: until Ctrl-C or SIGTERM)")
     parser.epilog = (
         "The log is written as frames arrive and flushed at least every second, so a\n"
@@ -45,7 +47,7 @@ def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> 
     try:
         with stop_on_signals():
             until = "Ctrl-C or SIGTERM" if duration_s is None else f"{duration_s:g} s, Ctrl-C or SIGTERM"
-            print(f"recording to {recorder.path} until {until}", flush=True)
+            print(f"recording to {recorder.name} until {until}", flush=True)
             while end is None or time.monotonic() < end:
                 if recorder.errors:
                     return "bus failed"
@@ -58,16 +60,20 @@ def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> 
 
 
 def run(args) -> int:
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError(f"--duration {args.duration:g}: must be > 0")
     log_suffix(args.output)
-    bus = open_bus(args)
-    try:
-        recorder = LogRecorder(args.output)
-        started = time.monotonic()
-        ended = record(bus, recorder, args.duration)
-    finally:
-        close_bus(bus)
+    with OutputSet() as outputs:
+        outputs.add(args.output, "-o")
+        bus = open_bus(args)
+        try:
+            # the log replaces an earlier one from its first frame on (crash-safe under its own name)
+            recorder = LogRecorder(outputs.temporary(args.output), name=args.output,
+                                   on_first_frame=lambda: outputs.commit_now(args.output))
+            started = time.monotonic()
+            ended = record(bus, recorder, args.duration)
+        finally:
+            close_bus(bus)
+        if not recorder.frames_written:
+            outputs.mark_empty(args.output)
     print(f"recorded {recorder.frames_written} frames in {time.monotonic() - started:.1f} s to {args.output}"
           + ("" if ended == "done" else f" ({ended})"))
     if ended == "bus failed":

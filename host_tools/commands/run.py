@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from host_tools.arguments import number
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
 from host_tools.canbus.logs import LogRecorder, log_suffix
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.device.link import IDENTITY_TIMEOUT_S, DeviceLink
 from host_tools.device.session import DeviceSession
-from host_tools.exceptions import CommandError, UsageError
+from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS
+from host_tools.exceptions import CommandError
+from host_tools.outputs import OutputSet
 from host_tools.sequences.motions import format_sequence, resolve_sequence
 from host_tools.traffic.inspect import TrafficStats
 
@@ -23,15 +26,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sequence", required=True, metavar="NAME_OR_STEPS",
                         help="a built-in sequence (OPT8, OPT16, FLIP_Z) or steps 'Az+ Dz+ Ax+ ...' "
                              "(closed and chained; uploaded before the start)")
-    parser.add_argument("--rate", type=float, metavar="DEG_S", help="gimbal rate to set (SET_RATE), deg/s")
-    parser.add_argument("--dwell", type=float, metavar="S", help="dwell after every motion to set (SET_DWELL), s")
-    parser.add_argument("--duration", type=float, metavar="D",
+    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), metavar="DEG_S",
+                        help="gimbal rate to set (SET_RATE), deg/s")
+    parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S), metavar="S",
+                        help="dwell after every motion to set (SET_DWELL), s")
+    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="D",
                         help="run for D s of DEVICE time, counted by the device's IMU sample counter "
                              "(ImuSync), so it also holds for an emulator running faster than real time; "
                              "default: until Ctrl-C")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="log of every frame (.asc .blf .log .csv, .mf4 with the extra)")
-    parser.add_argument("--timeout", type=float, default=IDENTITY_TIMEOUT_S, metavar="S",
+    parser.add_argument("--timeout", type=number(float, 0, 3600, low_open=True), default=IDENTITY_TIMEOUT_S,
+                        metavar="S",
                         help=f"wait at most S s for the Identity frame, each CommandAck and each state "
                              f"(default {IDENTITY_TIMEOUT_S})")
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the host's DBC (default: %(default)s)")
@@ -49,21 +55,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _check_values(args) -> None:
-    for name, value, low_ok in (("--rate", args.rate, False), ("--dwell", args.dwell, True),
-                                ("--duration", args.duration, False), ("--timeout", args.timeout, False)):
-        if value is not None and not (value >= 0 if low_ok else value > 0):
-            raise UsageError(f"{name} {value:g}: must be {'>= 0' if low_ok else '> 0'}")
-
-
 def run(args) -> int:
     db = load_user_database(args.dbc)
     sequence_id, motions = resolve_sequence(args.sequence, db)   # before anything is opened or sent
-    _check_values(args)
     log_suffix(args.output)
+    outputs = OutputSet(inputs=[args.dbc])
+    outputs.add(args.output, "-o")
+    try:
+        return _run(args, db, sequence_id, motions, outputs)
+    finally:
+        outputs.discard()      # the log was committed at its first frame, or nothing is kept
+
+
+def _run(args, db, sequence_id: int, motions, outputs: OutputSet) -> int:
+    """The run itself: the log replaces an earlier one from the first frame received on
+    (a bus with no device leaves an earlier log as it was)."""
     bus = open_bus(args)
     try:
-        recorder = LogRecorder(args.output)
+        recorder = LogRecorder(outputs.temporary(args.output), name=args.output,
+                               on_first_frame=lambda: outputs.commit_now(args.output))
     except BaseException:
         close_bus(bus)
         raise
@@ -86,7 +96,9 @@ def run(args) -> int:
     if session.started:
         _print_summary(session, stats, recorder)
     if failure is not None:
-        raise CommandError(f"{failure} (the log so far is kept in {args.output})", failure.exit_status)
+        kept = (f"the log so far is kept in {args.output}" if recorder.frames_written
+                else f"nothing was recorded; {args.output} is as it was")
+        raise CommandError(f"{failure} ({kept})", failure.exit_status)
     if session.faults:
         raise CommandError(f"the device reported {', '.join(session.faults)} during the run "
                            f"(log kept in {args.output})")
@@ -122,7 +134,7 @@ def _print_summary(session: DeviceSession, stats: TrafficStats, recorder: LogRec
     timeline = session.link.timeline
     t0 = session.start_device_s or 0.0
     elapsed = None if session.end_device_s is None or session.start_device_s is None else session.end_device_s - t0
-    print(f"log: {recorder.path} ({recorder.frames_written} frames)")
+    print(f"log: {recorder.name} ({recorder.frames_written} frames)")
     if elapsed is not None:
         print(f"ran {elapsed:.3f} s of device time in {session.end_wall_s - session.start_wall_s:.3f} s of wall time")
     for note in session.notes:

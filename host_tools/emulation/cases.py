@@ -36,7 +36,7 @@ from host_tools.device.link import DeviceLink
 from host_tools.device.session import DeviceSession
 from host_tools.emulation.seam import load_emulator_config, running_emulator, unique_virtual_channel
 from host_tools.error_config import load_error_config
-from host_tools.exceptions import CommandError
+from host_tools.exceptions import CommandError, UsageError
 from host_tools.nav import NavErrors
 from host_tools.nav.inputs import load_stream
 from host_tools.nav.strapdown import Truth, run_strapdown
@@ -184,6 +184,14 @@ def run_case(case: Case, out_dir: Path, config_path: str | None, duration_s: flo
 def _reported_length(timeline) -> int:
     """SequenceLength of the latest DeviceStatus (0 before any)."""
     return 0 if timeline.last_status is None else int(timeline.last_status["SequenceLength"])
+
+
+def check_case_duration(duration_s: float, flag: str = "--duration") -> float:
+    """A case must last at least one navigation output interval (else there is nothing to compare)."""
+    if duration_s < NAV_OUTPUT_INTERVAL_S:
+        raise UsageError(f"{flag} {duration_s:g} s: a run must last at least {NAV_OUTPUT_INTERVAL_S:g} s "
+                         "(one navigation output interval)")
+    return duration_s
 
 
 def run_cases(cases: list[Case], out_dir: Path, config_path: str | None, duration_s: float, *,

@@ -167,6 +167,10 @@ def gimbal_travel_deg(motions) -> dict[str, dict[str, float]]:
     return result
 
 
+#: The longest sequence the device takes in one upload (docs/firmware.md: SequenceLength 1..64).
+MAX_UPLOAD_STEPS = 64
+
+
 def resolve_sequence(text: str, db) -> tuple[int, list | None]:
     """(SequenceId, motions to upload or None): a built-in name of the DBC, or steps.
 
@@ -175,6 +179,12 @@ def resolve_sequence(text: str, db) -> tuple[int, list | None]:
     builtins = builtin_sequence_ids(db)
     if text.strip().upper() in builtins:
         return builtins[text.strip().upper()], None
+    if text.strip() and not re.search(r"[\s,+-]", text.strip()):     # one word, no motion sign: a name
+        raise UsageError(f"--sequence {text.strip()!r}: neither a built-in sequence ({', '.join(builtins)}) "
+                         "nor steps like 'Az+ Dz+ Ax+ Bz-'")
     motions = parse_sequence(text)
     check_chain(motions, closed=True)
+    if len(motions) > MAX_UPLOAD_STEPS:
+        raise UsageError(f"--sequence: {len(motions)} steps; the device takes at most {MAX_UPLOAD_STEPS} "
+                         "(SeqUploadBegin.SequenceLength, docs/firmware.md)")
     return 0, motions

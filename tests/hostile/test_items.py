@@ -157,8 +157,8 @@ def test_a_device_rejection_in_the_workers_is_one_line(command, tmp_path):
     (out / "sins.blf").write_bytes(b"an earlier result")
     before = snapshot(out)
     result = run_host([command, "--errors", cfg, "--duration", "20s", "--sequence", "OPT8", "--out", out])
-    line = _one_line_error(result, status=1)
-    assert "TRAVEL_LIMIT" in line
+    assert_promise(result, (1,))           # stderr also holds the progress bar; the error is its last line
+    assert "error:" in result.err.splitlines()[-1] and "TRAVEL_LIMIT" in result.err.splitlines()[-1], result.err
     assert_unchanged(before, result)
     assert not leftovers(out)
 

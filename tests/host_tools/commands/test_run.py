@@ -68,7 +68,8 @@ def test_run_uploads_steps_and_the_device_performs_them(emulator, tmp_path, caps
     ("Az+ Qx+", "unknown motion 'Qx+' at position 2"),
     ("Az+ Ax+", "step 2 'Ax+' starts at A"),
     ("Az+ Dx+", "not closed"),
-    ("OPT9", "unknown motion 'OPT9'"),
+    ("OPT9", "'OPT9': neither a built-in sequence (OPT8, OPT16, FLIP_Z)"),
+    (" ".join(["Az+", "Dz-"] * 33), "66 steps; the device takes at most 64"),
 ])
 def test_a_bad_sequence_exits_2_before_any_frame_or_file(sequence, why, tmp_path, capsys, bus_listener):
     channel = unique_channel("h3")
@@ -99,7 +100,7 @@ def test_no_device_is_a_one_line_error_naming_the_identity_frame(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert err.startswith("rins-host run: error: no Identity frame from the device within 0.5 s")
     assert len(err.splitlines()) == 1
-    assert list(read_log(log)) == []                 # the (empty) log is still a readable log
+    assert not log.exists()          # nothing recorded: no log written (an earlier one would be kept, issue 16)
 
 
 def test_a_rejected_start_names_the_reason(emulator, tmp_path, capsys):

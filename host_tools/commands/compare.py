@@ -70,8 +70,11 @@ def run(args) -> int:
         Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
     load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
     with OutputSet(inputs=[args.errors]) as outputs:   # every earlier file is kept unless all of it succeeds
+        plot_in_out = args.plot is not None and Path(args.plot).parent.resolve() == args.out.resolve()
+        if args.plot is not None and not plot_in_out:
+            outputs.add(args.plot, "--plot", suffixes=(".png",))
         staging = outputs.staging_dir(args.out)
-        if args.plot is not None:
+        if plot_in_out:
             outputs.add(args.plot, "--plot", suffixes=(".png",))
         results = run_cases(cases, staging, args.errors, duration_s, fd=args.fd, seed=args.seed,
                             imu_rate_hz=args.imu_rate)

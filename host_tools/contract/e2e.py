@@ -166,6 +166,13 @@ class CounterCheck:
         return np.where(jump, self.delta - 1, 0)
 
 
+def out_of_order(names_frames_errors) -> list[str]:
+    """The messages whose Counter breaks its sequence in more than half of at least 10 frames:
+    the frames are out of order (a reversed, shuffled or merged log; python-can's candump
+    writer even flattens the timestamps of a reversed one), or not this device's."""
+    return [name for name, frames, errors in names_frames_errors if frames >= 10 and errors > frames / 2]
+
+
 def check_counters(counters: np.ndarray, modulus: int, previous: int | None = None) -> CounterCheck:
     """Apply the counter rule (:class:`CounterCheck`) to the Counters of consecutive intact frames.
 

@@ -38,13 +38,14 @@ import can
 import numpy as np
 
 from host_tools.contract.dbc import allowed_values, within_tables
-from host_tools.contract.e2e import batch_crc_ok, check_counters
+from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
 
 CHUNK_FRAMES = 8192
 _PERIOD_EDGES_S = np.logspace(-6, 2, 8 * 1000 + 1)   # 1 us .. 100 s, 1000 bins per decade
 _PERIOD_CENTRES_S = np.sqrt(_PERIOD_EDGES_S[:-1] * _PERIOD_EDGES_S[1:])
+CLOCK_STEP_BACK_S = 1.0      # a stream step back this large is the clock going back, not reordering
 SPEED_NOTE_TOLERANCE = 0.05   # |device time / wall time - 1| beyond which the report warns
 DEFAULT_BITRATE = 500_000       # bit/s, nominal (arbitration) rate assumed for the bus load
 DEFAULT_DATA_BITRATE = 2_000_000  # bit/s, CAN FD data phase
@@ -64,6 +65,7 @@ class MessageStats:
     corrupt: int = 0
     out_of_table: int = 0        # of the corrupt: CRC good, a value outside the DBC's value tables or range
     backward_steps: int = 0      # periods < 0 (the clock stepped back), left out of the rates and jitter
+    largest_step_back_s: float = 0.0
     counter_errors: int = 0
     lost: int = 0
     gaps: int = 0
@@ -106,6 +108,7 @@ class MessageStats:
         back = periods_s < 0
         if back.any():               # the clock stepped back: no period there
             self.backward_steps += int(back.sum())
+            self.largest_step_back_s = max(self.largest_step_back_s, float(-periods_s.min()))
             periods_s = periods_s[~back]
         if periods_s.size == 0:
             return
@@ -148,9 +151,7 @@ class InspectReport:
     bitrate: float
     data_bitrate: float
     db: object
-    forward_span_s: float = 0.0      # the timestamps' forward steps added up
-    backward_steps: int = 0          # places where a timestamp is before the one before it
-    largest_step_back_s: float = 0.0
+    forward_span_s: float = 0.0      # the timestamps' steps added up, but for steps back of CLOCK_STEP_BACK_S or more
 
     @property
     def span_s(self) -> float:
@@ -160,15 +161,21 @@ class InspectReport:
     def notes(self) -> list[str]:
         """Warnings about the stream itself: the clock stepping back, reboots, out-of-table values."""
         lines = []
-        if self.backward_steps:
-            lines.append(f"note: the wall clock steps back {self.backward_steps} times (largest "
-                         f"{self.largest_step_back_s:.3f} s): frames out of order, or the recorder's clock set back; "
-                         "rates, periods, jitter and load count only the forward steps")
+        back = [m for m in self.messages if m.backward_steps]
+        if back:
+            largest = max(m.largest_step_back_s for m in back)
+            lines.append(f"note: the wall clock steps back {sum(m.backward_steps for m in back)} times within a "
+                         f"message (largest {largest:.3f} s): frames out of order, or the recorder's clock set back; "
+                         "rates, periods and jitter count only the forward steps")
         for wall_s, before, after in self.observer.clock.reboots[:5]:
             lines.append(f"note: device reboot at t={wall_s:.3f} s (sample counter {before} -> {after}): "
                          "device time starts again; the outage is left out of the device's speed")
         if len(self.observer.clock.reboots) > 5:
             lines.append(f"note: {len(self.observer.clock.reboots)} device reboots in all")
+        jumbled = out_of_order((m.name, m.frames, m.counter_errors) for m in self.messages)
+        if jumbled:
+            lines.append(f"note: the Counter breaks its sequence in most frames of {', '.join(jumbled)}: the frames "
+                         "are out of order (a reversed or shuffled log?), or not this device's")
         odd = sum(m.out_of_table for m in self.messages)
         if odd:
             lines.append(f"note: {odd} frames passed the CRC with values out of the DBC's value tables or ranges: "
@@ -292,8 +299,6 @@ class TrafficStats:
         self._first_s: float | None = None
         self._last_s: float | None = None
         self._forward_span_s = 0.0
-        self._backward_steps = 0
-        self._largest_step_back_s = 0.0
         self._allowed = {m.frame_id: allowed_values(m) for m in db.messages}
 
     def __call__(self, msg: can.Message) -> None:
@@ -310,10 +315,9 @@ class TrafficStats:
         self._frames += len(frames)
         times = np.fromiter((f.timestamp for f in frames), np.float64, len(frames))
         steps = np.diff(times if self._last_s is None else np.concatenate(([self._last_s], times)))
-        self._forward_span_s += float(steps[steps > 0].sum())
-        if (steps < 0).any():
-            self._backward_steps += int((steps < 0).sum())
-            self._largest_step_back_s = max(self._largest_step_back_s, float(-steps.min()))
+        # frames of different senders arrive a little out of order; a step back of a second or
+        # more is the clock (or the file) going back, and covers no time
+        self._forward_span_s += float(steps[steps > -CLOCK_STEP_BACK_S].sum())
         if self._first_s is None:
             self._first_s = frames[0].timestamp
         self._last_s = frames[-1].timestamp
@@ -384,6 +388,5 @@ class TrafficStats:
             first_s=self._first_s, last_s=self._last_s, observer=self.observer,
             bus_time_s=self._unknown_bus_time_s + sum(m.bus_time_s for m in self._stats.values()),
             bitrate=self.bitrate, data_bitrate=self.data_bitrate, db=self.db,
-            forward_span_s=self._forward_span_s, backward_steps=self._backward_steps,
-            largest_step_back_s=self._largest_step_back_s,
+            forward_span_s=self._forward_span_s,
         )

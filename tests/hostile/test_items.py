@@ -300,10 +300,18 @@ def test_decode_splits_the_stream_at_a_reboot(rebooted, tmp_path):
         assert npz["gap_length"].sum() == 0, npz["gap_length"]
 
 
-def test_inspect_reports_a_reboot_and_no_false_speed(rebooted):
+def _speed(out: str) -> float:
+    """The device's speed against wall time from inspect's note ("(8.65x)"), 1.0 without a note."""
+    found = re.search(r"wall time \(([\d.]+)x\)", out)
+    return float(found.group(1)) if found else 1.0
+
+
+def test_inspect_reports_a_reboot_and_no_false_speed(bases, rebooted):
     result = run_host(["inspect", rebooted])
     assert_promise(result, (0,))
-    assert "reboot" in result.out and "faster or slower" not in result.out, result.out
+    assert "reboot" in result.out, result.out
+    # the recording ran faster than real time; the outage must not change the figure
+    assert _speed(result.out) == pytest.approx(_speed(run_host(["inspect", bases["classic.blf"]]).out), rel=0.05)
 
 
 def test_nav_navigates_a_log_with_a_reboot(rebooted, tmp_path):
@@ -386,7 +394,7 @@ def test_a_candump_log_named_asc_is_a_format_mismatch(bases, tmp_path):
 def test_nav_of_a_cut_log_suggests_decoding_it(bases, tmp_path):
     data = bases["classic.log"].read_bytes()
     cut = tmp_path / "cut.log"
-    cut.write_bytes(data[: len(data) // 2])
+    cut.write_bytes(data[: len(data) // 2 + 7])      # inside a line (the lines have one length)
     result = run_host(["nav", cut, "-o", tmp_path / "n.npz"])
     assert_promise(result, (1, 2))
     assert "rins-host decode" in result.err, result.describe()
@@ -395,7 +403,7 @@ def test_nav_of_a_cut_log_suggests_decoding_it(bases, tmp_path):
 def test_nav_of_a_partial_decode_says_so(bases, tmp_path):
     data = bases["classic.log"].read_bytes()
     cut = tmp_path / "cut.log"
-    cut.write_bytes(data[: len(data) // 2])
+    cut.write_bytes(data[: len(data) // 2 + 7])      # inside a line (the lines have one length)
     partial = tmp_path / "partial.npz"
     assert run_host(["decode", cut, "-o", partial]).status == 1
     result = run_host(["nav", partial, "-o", tmp_path / "n.npz"])

@@ -49,7 +49,7 @@ import numpy as np
 
 from host_tools.canbus.logs import LogReadError, read_log
 from host_tools.contract.dbc import allowed_values, load_database
-from host_tools.contract.e2e import batch_crc_ok, check_counters, crc_ok
+from host_tools.contract.e2e import batch_crc_ok, check_counters, crc_ok, out_of_order
 from host_tools.contract.layouts import MessageLayout, database_layouts
 from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
@@ -100,7 +100,7 @@ class DecodeSummary:
     stopped_at: str = ""
     warnings: list[str] = field(default_factory=list)
     reboots: list[tuple[int, float, int, int]] = field(default_factory=list)  # frame, time, counter before, after
-    backward_steps: int = 0     # frames whose timestamp is before the previous frame's
+    backward_steps: int = 0     # frames whose timestamp is before the previous frame's of the same message
 
     def lines(self) -> list[str]:
         out = [f"{self.source_log}: {self.frames_read} frames"
@@ -253,6 +253,7 @@ class _MessageState:
     last_counter: int | None = None   # raw Counter of the last CRC-good frame (for counter_errors)
     last_full: int | None = None      # unwrapped IMU counter of the last kept frame
     last_low: int | None = None       # its Counter as sent (mod the Counter's width)
+    last_time_s: float = -np.inf      # timestamp of the message's last frame
 
 
 class _ImuAssembler:
@@ -414,7 +415,6 @@ class LogDecoder:
         self.runs: list[tuple[int, _ImuAssembler | None]] = []   # (first IMU row, assembler) of each ended run
         self.run_start_row = 0
         self._last_sync: tuple[int, int] | None = None   # (frame index, SampleCounter) of the last intact ImuSync
-        self._last_time_s = -np.inf
 
     # -- per chunk ------------------------------------------------------------
     def consume(self, frames: Iterable[can.Message]) -> None:
@@ -428,9 +428,6 @@ class LogDecoder:
                 if msg.is_error_frame:
                     self.summary.error_frames += 1
                     continue
-                if msg.timestamp < self._last_time_s:
-                    self.summary.backward_steps += 1
-                self._last_time_s = msg.timestamp
                 key = msg.arbitration_id | EXTENDED_KEY if msg.is_extended_id else msg.arbitration_id
                 if key == self.sync_key and self._rebooted(msg, index - 1):
                     self.frame_index = index - 1
@@ -534,8 +531,12 @@ class LogDecoder:
         counts.length_errors += int(np.count_nonzero(~right_length))
         if not right_length.all():
             datas = [d for d, ok in zip(datas, right_length) if ok]
+        state = self.state[layout.name]
+        every_time = np.asarray(times, dtype=np.float64)
+        self.summary.backward_steps += int(np.count_nonzero(np.diff(every_time, prepend=state.last_time_s) < 0))
+        state.last_time_s = float(every_time[-1])
         index = np.asarray(index, dtype=np.int64)[right_length]
-        times = np.asarray(times, dtype=np.float64)[right_length]
+        times = every_time[right_length]
         payloads = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(-1, layout.length)
         crc_good = batch_crc_ok(layout.frame_id, payloads)
         counts.crc_errors += int(np.count_nonzero(~crc_good))
@@ -547,7 +548,6 @@ class LogDecoder:
             payloads, index, times = payloads[in_range], index[in_range], times[in_range]
         counter_signal = layout.signal("Counter")
         counter = counter_signal.decode(payloads)
-        state = self.state[layout.name]
         modulus = 1 << counter_signal.length
         check = check_counters(counter, modulus, previous=state.last_counter)
         repeated = check.repeated
@@ -770,8 +770,13 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
             why = f": {summary.stopped_at}" if summary.stopped_at else " (an empty log)"
             raise CommandError(f"{log_path}: no frame could be read{why}; nothing written")
         if summary.backward_steps:
-            summary.warnings.append(f"timestamps go back {summary.backward_steps} times: the frames are out of "
-                                    "order (a reversed, shuffled or merged log?); decoded in file order")
+            summary.warnings.append(f"timestamps go back {summary.backward_steps} times within a message: the "
+                                    "frames are out of order (a reversed, shuffled or merged log?); decoded in "
+                                    "file order")
+        jumbled = out_of_order((name, c.frames, c.counter_errors) for name, c in summary.integrity.items())
+        if jumbled:
+            summary.warnings.append(f"the Counter breaks its sequence in most frames of {', '.join(jumbled)}: the "
+                                    "frames are out of order (a reversed or shuffled log?), or not this device's")
         gaps = _gap_table(spool, decoder.runs)
         summary.samples = spool.columns["imu_sample_counter"][2]
         summary.gaps = len(gaps[0])

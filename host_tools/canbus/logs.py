@@ -220,20 +220,22 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     count = 0
     last_time_s = None
     failure = None
+    library_errors = _LibraryErrors()
     with _quiet_finalizers():
         try:
             reader = can.LogReader(path)
         except OSError as exc:
+            library_errors.close()
             raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
         except Exception as exc:  # any failure of a third-party parser means a corrupt log
             failure = _describe(exc)
-        if failure is not None:
-            gc.collect()            # the half-built reader's finalizer runs here, silenced
+        if failure is not None and suffix == ".mf4":
+            gc.collect()            # asammdf's half-built reader's finalizer runs here, silenced
     if failure is not None:
+        library_errors.close()
         raise LogReadError(0, None, failure)
     frames = iter(reader)
     pending = None  # held back one frame: a cut last line must not be yielded
-    library_errors = _LibraryErrors()
     try:
         while True:
             try:

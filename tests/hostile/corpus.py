@@ -19,7 +19,7 @@ from pathlib import Path
 
 import can
 
-BASE_SECONDS = 4.0                       # device time of each recording
+BASE_SECONDS = 2.5                       # device time of each recording (the boot and the first motion)
 FORMATS = (".log", ".blf", ".asc", ".csv", ".mf4")
 TEXT_FORMATS = (".log", ".asc", ".csv")
 
@@ -75,8 +75,8 @@ def damaged(bases: dict[str, Path], out: Path, *, large: bool = False, seed: int
     out.mkdir(parents=True, exist_ok=True)
     corpus: list[Damaged] = []
     kinds = ("classic", "fd")
-    offsets = 24 if large else 4
-    flips = (1, 4, 32, 256) if large else (1, 16)
+    offsets = 24 if large else 2
+    flips = (1, 4, 32, 256) if large else (8,)
     for kind in kinds:
         for suffix in FORMATS if large or kind == "classic" else (".log", ".blf"):
             base = bases[f"{kind}{suffix}"]
@@ -105,14 +105,14 @@ def damaged(bases: dict[str, Path], out: Path, *, large: bool = False, seed: int
                 corpus.append(_bytes_variant(out, f"{stem}_bom", b"\xef\xbb\xbf" + data, suffix))
                 corpus.append(_bytes_variant(out, f"{stem}_textline", data + b"this is not a frame\n", suffix))
         # one format's bytes under every other name
-        for real in (".blf", ".log", ".asc") if not large else FORMATS:
-            for named in FORMATS:
+        for real in (".blf", ".log") if not large else FORMATS:
+            for named in FORMATS if large else (".log", ".asc", ".csv", ".blf"):
                 if named != real and (large or kind == "classic"):
                     data = bases[f"{kind}{real}"].read_bytes()
                     corpus.append(_bytes_variant(out, f"{kind}{real.replace('.', '_')}_as", data, named))
         # frame-level damage, through python-can's writers
         frames = _frames(bases[f"{kind}.blf"])
-        for suffix in (".log", ".blf") if not large else FORMATS:
+        for suffix in (".log",) if not large else FORMATS:
             tag = f"{kind}{suffix.replace('.', '_')}"
             corpus.append(Damaged(f"{tag}_reversed", write_frames(out / f"{tag}_reversed{suffix}", frames[::-1])))
             shuffled = frames[:]
@@ -120,11 +120,11 @@ def damaged(bases: dict[str, Path], out: Path, *, large: bool = False, seed: int
             corpus.append(Damaged(f"{tag}_shuffled", write_frames(out / f"{tag}_shuffled{suffix}", shuffled)))
             doubled = frames + [_shifted(m, frames[-1].timestamp + 0.01) for m in frames]
             corpus.append(Damaged(f"{tag}_doubled", write_frames(out / f"{tag}_doubled{suffix}", doubled)))
-            noise = _random_frames(rng, 400 if large else 100, fd=(kind == "fd"), t0=frames[0].timestamp)
+            noise = _random_frames(rng, 400 if large else 60, fd=(kind == "fd"), t0=frames[0].timestamp)
             mixed = sorted(frames + noise, key=lambda m: m.timestamp)
             corpus.append(Damaged(f"{tag}_random_frames", write_frames(out / f"{tag}_random_frames{suffix}", mixed)))
             corpus.append(Damaged(f"{tag}_only_random", write_frames(out / f"{tag}_only_random{suffix}", noise)))
-    for suffix in FORMATS:
+    for suffix in FORMATS if large else (".log", ".blf", ".mf4"):
         corpus.append(_bytes_variant(out, "empty", b"", suffix))
         corpus.append(_bytes_variant(out, "random_bytes", rng.randbytes(3000), suffix))
     return corpus

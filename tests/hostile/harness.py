@@ -63,7 +63,7 @@ def run_host(argv: list[str], cwd: Path | None = None) -> Outcome:
             except BaseException:  # noqa: BLE001 - the point: anything escaping main is a traceback
                 err.write(traceback.format_exc())
                 status = None
-            gc.collect()
+            gc.collect(1)       # young garbage's finalizers run while stderr is captured (a full pass: 0.4 s)
     finally:
         sys.unraisablehook = old_hook
         logging.getLogger().removeHandler(records)

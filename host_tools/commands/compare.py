@@ -4,17 +4,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from host_tools.arguments import number
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.earth import NMI_M
-from host_tools.emulation.cases import MARKS_H, Case, check_case_duration, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config
+from host_tools.emulation.cases import (
+    Case,
+    add_vehicle_and_align_arguments,
+    alignment_summary,
+    check_case_duration,
+    run_cases,
+)
+from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
+from host_tools.nav.align import parse_window
+from host_tools.nav.report import error_at, error_table_lines, table_marks_h
 from host_tools.outputs import OutputSet
 from host_tools.sequences.motions import resolve_sequence
 
@@ -38,11 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="logs, decoded data and the table go here (default %(default)s)")
     parser.add_argument("--plot", metavar="PNG", help="plot the errors of every run")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
+    add_vehicle_and_align_arguments(parser)
     parser.epilog = """\
 Every run goes the product's whole way: the emulator in-process on a virtual bus,
 faster than real time, driven by the host's device client (identity, upload, START,
 heartbeat), recorded to a BLF log, decoded, and navigated by the strapdown model
-against the site's truth (perfect initial alignment, vertical channel held). Runs
+against the truth the emulator recorded (perfect initial alignment unless --align S;
+vertical channel held). Runs
 use the same seed and errors; at most two run at a time (one per core).
 Horizontal position error at 1 h, 8 h, 24 h and 72 h, as far as the duration reaches.
 
@@ -68,8 +76,10 @@ def run(args) -> int:
         resolve_sequence(text, db)          # malformed or infeasible: refused before anything runs
     cases = [Case("SINS (fixed at A)", None, "sins")] + [
         Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
-    load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
-    with OutputSet(inputs=[args.errors]) as outputs:   # every earlier file is kept unless all of it succeeds
+    config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
+    config = with_vehicle(config, args.vehicle)     # a bad rate or vehicle: one line, before anything runs
+    align_s = parse_window(args.align)
+    with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # earlier files kept unless all of it succeeds
         plot_in_out = args.plot is not None and Path(args.plot).parent.resolve() == args.out.resolve()
         if args.plot is not None and not plot_in_out:
             outputs.add(args.plot, "--plot", suffixes=(".png",))
@@ -77,20 +87,22 @@ def run(args) -> int:
         if plot_in_out:
             outputs.add(args.plot, "--plot", suffixes=(".png",))
         results = run_cases(cases, staging, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                            imu_rate_hz=args.imu_rate)
-        _report(args, results, duration_s, outputs)
+                            imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
+                            align_method=args.align_method)
+        _report(args, results, duration_s, config, outputs)
     if args.plot:
         print(f"plot: {args.plot}")
     return 0
 
 
-def _report(args, results, duration_s: float, outputs: OutputSet) -> None:
-    marks = [h for h in MARKS_H if h * 3600.0 <= duration_s + 1e-6] or [duration_s / 3600.0]
+def _report(args, results, duration_s: float, config, outputs: OutputSet) -> None:
+    marks = table_marks_h(duration_s)
     rows = [{
         "run": r.case.label,
         "executed": r.executed_period() or "-",
         "horizontal_error_m": {f"{h:g}h": error_at(r.nav, h) for h in marks},
         "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
+        "alignment": alignment_summary(r),
         "imu_gaps": r.imu_gaps,
         "frames": r.frames,
         "wall_s": r.wall_s,
@@ -99,7 +111,7 @@ def _report(args, results, duration_s: float, outputs: OutputSet) -> None:
         print(json.dumps({"duration_s": duration_s, "errors": args.errors, "seed": args.seed,
                           "format": "fd" if args.fd else "classic", "runs": rows}, indent=2))
     else:
-        print("\n".join(table_lines(rows, marks, duration_s, args)))
+        print("\n".join(table_lines(results, rows, marks, duration_s, args, config.vehicle.moving)))
     if args.plot:
         from host_tools.plots import navigation_errors_figure, save_figure
         save_figure(navigation_errors_figure([r.nav for r in results],
@@ -107,22 +119,18 @@ def _report(args, results, duration_s: float, outputs: OutputSet) -> None:
                     outputs.temporary(args.plot))
 
 
-def table_lines(rows: list[dict], marks: list[float], duration_s: float, args) -> list[str]:
-    """The Markdown table: horizontal position error in nmi (m) per run and mark."""
-    def cell(m: float) -> str:
-        return "-" if math.isnan(m) else f"{m / NMI_M:.3f} nmi ({m:,.0f} m)"
-
-    lines = [f"horizontal position error, strapdown, {args.errors}, {format_duration(duration_s)}, "
-             f"{'CAN FD' if args.fd else 'classic CAN'}, seed {args.seed}", ""]
-    header = ["run"] + [f"{h:g} h" for h in marks] + ["max", "IMU gaps"]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "---|" * len(header))
-    for row in rows:
-        cells = [row["run"]] + [cell(v) for v in row["horizontal_error_m"].values()]
-        cells += [cell(row["max_horizontal_error_m"]), str(row["imu_gaps"])]
-        lines.append("| " + " | ".join(cells) + " |")
+def table_lines(results, rows: list[dict], marks: list[float], duration_s: float, args, moving: bool) -> list[str]:
+    """The Markdown table (``nav.report.error_table_lines``) and a line per run."""
+    align = "perfect alignment" if args.align == "none" else f"{args.align_method} alignment over {args.align} s"
+    title = (f"horizontal position error, strapdown, {args.errors}, {format_duration(duration_s)}, "
+             f"{'CAN FD' if args.fd else 'classic CAN'}, seed {args.seed}, "
+             f"{'moving vehicle' if moving else 'static vehicle'}, {align}")
+    lines = error_table_lines([(r.case.label, r.nav, r.imu_gaps) for r in results], marks, title)
     lines.append("")
     for row in rows:
         lines.append(f"{row['run']}: executed {row['executed']}; {row['frames']} frames; "
-                     f"{row['wall_s']:.0f} s of wall time")
+                     f"{row['wall_s']:.0f} s of wall time"
+                     + (f"; alignment error roll {row['alignment']['error_arcsec']['roll']:.1f}, "
+                        f"pitch {row['alignment']['error_arcsec']['pitch']:.1f}, heading "
+                        f"{row['alignment']['error_arcsec']['heading']:.1f} arcsec" if row["alignment"] else ""))
     return lines

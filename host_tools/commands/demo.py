@@ -12,21 +12,24 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import time
 from pathlib import Path
 
 import numpy as np
 
 from host_tools.arguments import number
+from host_tools.commands.validate import executed_verdict
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
-from host_tools.emulation.cases import Case, error_at, run_cases
-from host_tools.emulation.seam import load_emulator_config
+from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
+from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
+from host_tools.nav.align import parse_window
+from host_tools.nav.report import error_at
 from host_tools.outputs import OutputSet
-from host_tools.sequences.conditions import validate_text
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "demo"
@@ -54,6 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=number(int, 0, 2**32 - 1), default=1, help="noise seed (default 1)")
     parser.add_argument("--out", type=Path, default=Path("demo-out"), metavar="DIR",
                         help="everything is written here (default %(default)s)")
+    add_vehicle_and_align_arguments(parser)
     parser.epilog = """\
 writes to DIR: rins.blf and sins.blf (every CAN frame), rins.npz and sins.npz (decoded),
 gimbal_angles.png, attitude_error.png, position_error.png, summary.md, summary.json.
@@ -69,10 +73,11 @@ def run(args) -> int:
     duration_s = parse_duration_s(args.duration)
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
-    config = load_emulator_config(args.errors, rate_hz=args.imu_rate)
+    config = with_vehicle(load_emulator_config(args.errors, rate_hz=args.imu_rate), args.vehicle)
     load_error_config(args.errors)
+    align_s = parse_window(args.align)
     resolve_sequence(args.sequence, load_database())      # refused before anything runs
-    with OutputSet(inputs=[args.errors]) as outputs:      # DIR's earlier files stay unless the whole demo succeeds
+    with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # DIR's earlier files stay unless all succeeds
         staging = outputs.staging_dir(args.out)
         started = time.monotonic()
         print(f"demo: {args.sequence} against a fixed IMU, {format_duration(duration_s)} simulated, "
@@ -81,7 +86,8 @@ def run(args) -> int:
         rins, sins = run_cases([Case(f"RINS {args.sequence}", args.sequence, "rins"),
                                 Case("SINS (fixed at A)", None, "sins")],
                                staging, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                               imu_rate_hz=args.imu_rate)
+                               imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
+                               align_method=args.align_method)
         summary = _summary(args, duration_s, config, rins, sins, time.monotonic() - started)
         figures = _figures(staging, rins, sins)
         summary["files"] = sorted(p.name for p in staging.iterdir() if p.is_file()
@@ -98,13 +104,9 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
     executed = rins.executed_period()
     rate_dps = rins.measured_rate_dps() or config.gimbal.rate_dps
     dwell_s = rins.measured_dwell_s() or config.gimbal.dwell_s
-    check = validate_text(executed, rate_dps, dwell_s, latitude_deg=config.site.latitude_deg)
-    conditions = {
-        "attitude": bool(check.attitude_ok.all()),
-        "dwell": bool(check.dwell_ok),
-        "velocity": bool(check.velocity_ok.all()),
-        "position": bool(check.position_ok.all()),
-    }
+    check = executed_verdict(executed, rate_dps, dwell_s, args.errors)   # what rins-host validate says
+    failed = {f["condition"] for f in check["failed"]}
+    conditions = {"attitude": "attitude" not in failed, "dwell": "dwell" not in failed}
     nav = {}
     for key, r in (("sins", sins), ("rins", rins)):
         nav[key] = {
@@ -116,6 +118,7 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
             "max_heading_error_arcsec": float(np.degrees(np.abs(r.nav.phi_rad[:, 2]).max()) * 3600),
             "imu_gaps": r.imu_gaps, "frames": r.frames, "wall_s": r.wall_s,
             "notes": r.nav.notes,
+            "alignment": alignment_summary(r),
         }
     ratio = nav["rins"]["max_horizontal_error_m"] / nav["sins"]["max_horizontal_error_m"]
     return {
@@ -125,10 +128,13 @@ def _summary(args, duration_s: float, config, rins, sins, wall_s: float) -> dict
         "measured_rate_dps": rate_dps,
         "measured_dwell_s": dwell_s,
         "conditions": conditions,
-        "meets_conditions_1_to_3": bool(check.meets_conditions_1_to_3),
+        "validate": check,
         "duration_s": duration_s,
         "imu": {"format": "fd" if args.fd else "classic", "rate_hz": config.imu.rate_hz},
         "errors_file": str(args.errors),
+        "vehicle": "moving ([vehicle] profile)" if config.vehicle.moving else "static",
+        "alignment_used": ("perfect (the true attitude, --align none)" if rins.alignment is None else
+                           rins.alignment.describe()),
         "seed": args.seed,
         "navigation": nav,
         "rins_to_sins_max_error_ratio": ratio,
@@ -160,20 +166,25 @@ def _m(value: float) -> str:
     return "-" if math.isnan(value) else f"{value:,.1f} m ({value / NMI_M:.3f} nmi)"
 
 
+def _arcsec3(report: dict) -> str:
+    e = report["error_arcsec"]
+    return f"{e['roll']:.1f}, {e['pitch']:.1f}, {e['heading']:.1f} arcsec"
+
+
 def _markdown(s: dict) -> str:
-    c, sins, rins = s["conditions"], s["navigation"]["sins"], s["navigation"]["rins"]
-    yes = {True: "met", False: "NOT met"}
+    sins, rins = s["navigation"]["sins"], s["navigation"]["rins"]
     lines = [
         "# RINS demo summary", "",
         f"- emulated: {format_duration(s['duration_s'])} of device time, {s['imu']['format']} CAN, "
         f"IMU at {s['imu']['rate_hz']} Hz, errors `{s['errors_file']}`, seed {s['seed']}; "
         f"whole demo {s['wall_s']:.0f} s of wall time",
+        f"- vehicle: {s['vehicle']}; alignment: {s['alignment_used']}",
         f"- sequence requested: `{s['sequence_requested']}`",
         f"- sequence executed (first period, from DeviceStatus): `{s['sequence_executed']}` "
         f"({s['motions_reported']} motions reported in all; measured rate {s['measured_rate_dps']:.2f} deg/s, "
         f"dwell {s['measured_dwell_s']:.2f} s)",
-        f"- optimal conditions for the executed sequence: attitude (1) {yes[c['attitude']]}, "
-        f"dwell (2) {yes[c['dwell']]}, velocity (3) {yes[c['velocity']]}, position (4) {yes[c['position']]}",
+        f"- the executed sequence, as `{shlex.join(['rins-host', *s['validate']['validate_argv']])}` judges it: "
+        f"{s['validate']['verdict_line']}; {s['validate']['graded_line']}",
         "",
         "| strapdown navigation | SINS (fixed at A) | RINS |",
         "|---|---|---|",
@@ -183,6 +194,8 @@ def _markdown(s: dict) -> str:
         f"| max tilt error | {sins['max_tilt_error_arcsec']:.2f} arcsec | {rins['max_tilt_error_arcsec']:.2f} arcsec |",
         f"| max heading error | {sins['max_heading_error_arcsec']:.2f} arcsec | {rins['max_heading_error_arcsec']:.2f} arcsec |",
         f"| IMU gaps in the log | {sins['imu_gaps']} | {rins['imu_gaps']} |",
+        *([f"| alignment error roll, pitch, heading | {_arcsec3(sins['alignment'])} | {_arcsec3(rins['alignment'])} |"]
+          if rins["alignment"] else []),
         "",
         f"RINS max horizontal error = {s['rins_to_sins_max_error_ratio']:.3f} x SINS's, on the same errors and seed.",
         "",

@@ -2,7 +2,7 @@
 
 The emulator's physics (``firmware_sim.imu.ImuSimulator`` along a ``GimbalTrajectory``,
 via the navigation tests' ``tests/helpers/imu_source.py``) produces the increments with the
-gyro errors of a TOML; the host's navigation (``host_tools.nav``: the simplified and the
+gyro errors, or the accelerometer errors, of a TOML; the host's navigation (``host_tools.nav``: the simplified and the
 linear error models on the encoder angles, and the strapdown mechanization of the
 increments) turns them into a velocity error; the validator predicts the same velocity
 error after one period in closed form (simplified) and by the full linear model.
@@ -29,7 +29,7 @@ from tests.helpers.imu_source import SequenceRunner, simulated_chunks
 
 RATE_HZ = 100
 TOLERANCE = 4e-3
-CONFIG = f"""
+_COMMON = f"""
 [imu]
 rate_hz = {RATE_HZ}
 [gimbal]
@@ -37,11 +37,22 @@ rate_dps = 10.0
 dwell_s = 10.0
 [site]
 latitude_deg = 37.0
+"""
+CONFIGS = {
+    "gyro": _COMMON + """
 [errors.gyro]
 bias_dph = [0.05, -0.03, 0.04]
 scale_factor_ppm = [50.0, 30.0, -40.0]
 misalignment_arcsec = [10.0, -20.0, 15.0, 25.0, -12.0, 8.0]
-"""
+""",
+    # the accelerometer's 12 terms alone (issue 11): gravity turning in the platform frame
+    "accel": _COMMON + """
+[errors.accel]
+bias_ug = [200.0, -150.0, 120.0]
+scale_factor_ppm = [300.0, -200.0, 250.0]
+misalignment_arcsec = [40.0, 30.0, 25.0, -35.0, -20.0, 30.0]
+""",
+}
 
 
 class FromFirstMotion(SequenceRunner):
@@ -53,10 +64,11 @@ class FromFirstMotion(SequenceRunner):
 
 
 @pytest.fixture(scope="module")
-def config_path(tmp_path_factory):
-    path = tmp_path_factory.mktemp("e2e") / "errors.toml"
-    path.write_text(CONFIG)
-    return path
+def config_paths(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("e2e")
+    for name, text in CONFIGS.items():
+        (folder / f"{name}.toml").write_text(text)
+    return {name: folder / f"{name}.toml" for name in CONFIGS}
 
 
 def _velocity_after_one_period(config_path, sequence, model, period_s):
@@ -75,12 +87,15 @@ def _velocity_after_one_period(config_path, sequence, model, period_s):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sequence", ["Az+ Dz+ Ax+ Bz- Cx+ Dx+ Cz- Bx+", "Az+ Dz-", "Ax+ Bz- Cx- Dz+"])
+@pytest.mark.parametrize("errors, sequence", [("gyro", "Az+ Dz+ Ax+ Bz- Cx+ Dx+ Cz- Bx+"), ("gyro", "Az+ Dz-"),
+                                              ("gyro", "Ax+ Bz- Cx- Dz+"), ("accel", "Az+ Dz-"),
+                                              ("accel", "Ax+ Bz- Cx- Dz+")])
 @pytest.mark.parametrize("model", ["simplified", "linear", "strapdown"])
-def test_predicted_velocity_error_matches_navigation(config_path, sequence, model):
+def test_predicted_velocity_error_matches_navigation(config_paths, errors, sequence, model):
+    config_path = config_paths[errors]
     host = load_error_config(config_path)
     v = validate_text(sequence, 10.0, 10.0, latitude_deg=37.0)
-    values = term_values(host.gyro)
+    values = term_values(host)
     if model == "simplified":
         predicted = (v.dv_mps * values[:, None]).sum(axis=0)
     else:   # the linear model and the strapdown hold the earth rate and Schuler coupling

@@ -25,7 +25,7 @@ from pathlib import Path
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.formats import log_suffix
+from host_tools.canbus.formats import check_content, log_suffix
 from host_tools.canbus.frames import Damage, FrameBlock, LogReadError
 from host_tools.exceptions import UsageError
 
@@ -69,6 +69,7 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
     suffix = log_suffix(path)
     if not path.is_file():
         raise UsageError(f"{path}: no such log file")
+    check_content(path, suffix)              # another format under this suffix: one line, not a parse
     if python_can or suffix not in VECTORISED:
         if follow is not None:
             raise UsageError(f"{path}: --follow reads .blf and .log logs only")

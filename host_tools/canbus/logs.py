@@ -33,7 +33,6 @@ import contextlib
 import gc
 import logging
 import os
-import re
 import struct
 import sys
 import threading
@@ -43,7 +42,7 @@ from pathlib import Path
 import can
 from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
 
-from host_tools.canbus.formats import CRASH_SAFE_SUFFIXES, TEXT_SUFFIXES, log_suffix
+from host_tools.canbus.formats import CRASH_SAFE_SUFFIXES, TEXT_SUFFIXES, check_content, log_suffix
 from host_tools.canbus.frames import LogReadError
 from host_tools.exceptions import UsageError
 
@@ -184,7 +183,7 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
     elif suffix == ".blf":
         tail_problem = _blf_tail_problem(path)
 
-    _check_content(path, suffix)
+    check_content(path, suffix)
     count = 0
     last_time_s = None
     failure = None
@@ -236,38 +235,6 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
         count, last_time_s = count + 1, pending.timestamp
     if tail_problem:
         raise LogReadError(count, last_time_s, tail_problem)
-
-
-#: What the first bytes of each log format look like (text formats: the first non-blank line).
-_SIGNATURES = (
-    (".blf", "a Vector BLF", lambda head, line: head.startswith(b"LOGG")),
-    (".mf4", "an ASAM MDF", lambda head, line: head.startswith(b"MDF ")),
-    (".log", "a candump -L", lambda head, line: re.match(r"\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#", line)),
-    (".csv", "a python-can CSV", lambda head, line: line.lower().startswith("timestamp,arbitration_id")),
-    (".asc", "a Vector ASC", lambda head, line: re.match(r"(date |base |// version|internal events)", line)),
-    (".trc", "a PEAK TRC", lambda head, line: line.startswith(";$FILEVERSION")),
-)
-
-
-def sniff_format(path: Path) -> tuple[str, str] | None:
-    """(suffix, name) of the log format ``path``'s first bytes show, or None when they show none."""
-    with path.open("rb") as f:
-        head = f.read(4096)
-    text = head.decode("latin-1").lstrip("\ufeff\xef\xbb\xbf")
-    line = next((x.strip() for x in text.splitlines() if x.strip()), "")
-    for suffix, name, looks_like in _SIGNATURES:
-        if looks_like(head, line):
-            return suffix, name
-    return None
-
-
-def _check_content(path: Path, suffix: str) -> None:
-    """UsageError when the content is another log format than the suffix says (python-can
-    would read it as its suffix's format: an ASC reader skips every candump line)."""
-    found = path.stat().st_size and sniff_format(path)
-    if found and found[0] != suffix:
-        raise UsageError(f"{path}: the content is {found[1]} log, not {suffix} (format mismatch): "
-                         f"name it {path.with_suffix(found[0]).name}")
 
 
 class _LibraryErrors(logging.Handler):

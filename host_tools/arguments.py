@@ -21,6 +21,13 @@ class OneLineParser(argparse.ArgumentParser):
         first = message.splitlines()[0] if message else "bad arguments"
         self.exit(2, f"{self.prog}: error: {first} (see {self.prog} --help)\n")
 
+    def _get_values(self, action, arg_strings):
+        # argparse drops a lone "--" value (``--top=--``) and hands the option an empty list,
+        # past its type: refuse it as the missing value it is
+        if action.nargs is None and action.option_strings and arg_strings == ["--"]:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected one value, got '--'")
+        return super()._get_values(action, arg_strings)
+
     def exit(self, status: int = 0, message: str | None = None):  # type: ignore[override]
         if message:
             sys.stderr.write(message)

@@ -7,6 +7,7 @@ import sys
 import threading
 from contextlib import contextmanager
 
+from host_tools.arguments import number
 from host_tools.canbus.follow import DEFAULT_IDLE_S
 from host_tools.canbus.formats import SUPPORTED_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH
@@ -28,7 +29,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--follow", action="store_true",
                         help="the log is still being written (.blf, .log): decode it block by block as it grows, "
                              "until it stops growing for --idle seconds or Ctrl-C / SIGTERM, then write OUT")
-    parser.add_argument("--idle", type=float, default=DEFAULT_IDLE_S, metavar="S",
+    parser.add_argument("--idle", type=number(float, 0, 86_400, low_open=True), default=DEFAULT_IDLE_S, metavar="S",
                         help=f"with --follow: the recording has ended after S s without growth (default "
                              f"{DEFAULT_IDLE_S:g})")
     parser.epilog = """\
@@ -70,12 +71,9 @@ def run(args) -> int:
         import_can_without_mf4()   # cantools imports python-can; this log needs no asammdf or pandas
     from host_tools.canbus.follow import Follow
     from host_tools.contract.dbc import load_user_database
-    from host_tools.exceptions import UsageError
     from host_tools.outputs import OutputSet
     from host_tools.traffic.decode.decoder import decode_log, output_paths
 
-    if not args.idle > 0:
-        raise UsageError(f"--idle {args.idle}: must be > 0")
     with OutputSet(inputs=[args.log, args.dbc]) as outputs:     # every output checked before the work
         for path in output_paths(args.output):
             outputs.add(path, "-o")

@@ -20,7 +20,7 @@ from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
-from host_tools.nav.report import error_at, error_table_lines, table_marks_h
+from host_tools.nav.report import error_table_lines, table_marks_h
 from host_tools.outputs import OutputSet
 from host_tools.sequences.motions import resolve_sequence
 
@@ -100,7 +100,7 @@ def _report(args, results, duration_s: float, config, outputs: OutputSet) -> Non
     rows = [{
         "run": r.case.label,
         "executed": r.executed_period() or "-",
-        "horizontal_error_m": {f"{h:g}h": error_at(r.nav, h) for h in marks},
+        "horizontal_error_m": {f"{h:g}h": r.nav.horizontal_error_at_m(h) for h in marks},
         "max_horizontal_error_m": float(r.nav.horizontal_m.max()),
         "alignment": alignment_summary(r),
         "imu_gaps": r.imu_gaps,

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from host_tools.arguments import number
+from host_tools.contract.dbc import dbc_version_text, load_database
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav import MODELS
 from host_tools.nav.align import METHODS, align, alignment_report, parse_window, report_lines
-from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, load_stream
+from host_tools.nav.inputs import DEFAULT_MAX_GAP_SAMPLES, ImuStream, load_decoded, load_stream, stream_from_arrays
 from host_tools.nav.navigate import navigate
 from host_tools.nav.report import error_table_lines, output_paths, summary_text, table_marks_h, write_results
 from host_tools.nav.strapdown import Truth, load_truth
@@ -74,6 +75,24 @@ examples:
 """
 
 
+def read_decoded(path: str, db) -> dict:
+    """The decoded arrays of INPUT (``docs/decoded-format.md``): a ``rins-host decode`` npz is
+    read; any other file is a CAN log, decoded first, in memory. The one place that decides
+    (``nav`` and ``plot``)."""
+    if path.endswith(".npz") or not Path(path).is_file():
+        return load_decoded(path)
+    from host_tools.traffic.decode.decoder import decode_to_arrays
+    return decode_to_arrays(path, db)
+
+
+def read_input(path: str, run: int = 1) -> ImuStream:
+    """The checked IMU stream of INPUT (:func:`read_decoded`); ``run``: the device's run."""
+    db = load_database()
+    if path.endswith(".npz"):
+        return load_stream(path, host_dbc_version=dbc_version_text(db), run=run)
+    return stream_from_arrays(read_decoded(path, db), path, host_dbc_version=dbc_version_text(db), run=run)
+
+
 def _models(text: str) -> list[str]:
     names = list(MODELS) if text.strip() == "all" else [m.strip() for m in text.split(",") if m.strip()]
     bad = [m for m in names if m not in MODELS]
@@ -122,7 +141,7 @@ def _navigate(args, models: list[str], labels: list[str], window_s, outputs: Out
     truth = load_truth(args.truth) if args.truth else Truth.static(errors.site)
     results, texts, rows = [], [], []
     for path, label in zip(args.inputs, labels):
-        stream = load_stream(path, run=args.run)
+        stream = read_input(path, run=args.run)
         alignment, first_row, extra = None, 0, []
         if window_s is not None:
             lat0 = float(truth.at(np.zeros(1))[0][0])

@@ -14,18 +14,44 @@ DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "rins_gimbal.db
 
 @lru_cache(maxsize=8)
 def load_database(path: str | Path = DEFAULT_DBC_PATH) -> cantools.database.can.Database:
-    """Load the DBC strictly (overlapping signals or bad lengths are errors).
+    """Load a DBC strictly (overlapping signals or bad lengths are errors), cached.
 
     cantools is imported here, not with the module: it imports python-can, which pulls
     asammdf and pandas in when the mf4 extra is installed (``rins-host CMD --help``
-    needs none of it)."""
+    needs none of it).
+
+    Parameters
+    ----------
+    path : str or Path
+        The DBC (default: the project's ``dbc/rins_gimbal.dbc``).
+
+    Returns
+    -------
+    cantools.database.can.Database
+    """
     import cantools
 
     return cantools.database.load_file(str(path), strict=True)
 
 
 def dbc_version(db) -> tuple[int, int]:
-    """(major, minor) from the DBC's ``VERSION "major.minor"`` line (ValueError otherwise)."""
+    """The DBC's version.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database
+        The DBC.
+
+    Returns
+    -------
+    tuple of int
+        (major, minor) from its ``VERSION "major.minor"`` line.
+
+    Raises
+    ------
+    ValueError
+        When the line is not "major.minor" (``VERSION ""``, say).
+    """
     parts = (db.version or "").split(".")
     if len(parts) < 2 or not all(p.isdigit() for p in parts[:2]):
         raise ValueError(f'VERSION "{db.version or ""}" is not "major.minor"')
@@ -55,9 +81,29 @@ def contract_problem(db) -> str | None:
     return None
 
 
+def dbc_version_text(db) -> str:
+    """"major.minor" of the DBC (what a decoded file's ``dbc_version`` must equal)."""
+    return "{}.{}".format(*dbc_version(db))
+
+
 def load_user_database(path: str | Path) -> cantools.database.can.Database:
-    """``load_database`` for a path from the command line: a missing or unusable file, or a
-    DBC that is not the contract (``contract_problem``), is a ``UsageError`` with one line."""
+    """:func:`load_database` for a path from the command line.
+
+    Parameters
+    ----------
+    path : str or Path
+        The DBC the user named.
+
+    Returns
+    -------
+    cantools.database.can.Database
+
+    Raises
+    ------
+    UsageError
+        One line naming the file, when it is missing, not a usable DBC, or not the
+        contract (:func:`contract_problem`).
+    """
     from host_tools.exceptions import UsageError
 
     if not Path(path).is_file():
@@ -70,31 +116,6 @@ def load_user_database(path: str | Path) -> cantools.database.can.Database:
     if problem:
         raise UsageError(f"{path}: not the RINS gimbal contract: {problem}")
     return db
-
-
-def allowed_values(message) -> dict[str, frozenset[int] | tuple[float, float]]:
-    """{signal: the raw values its value table names (a frozenset), or its (minimum, maximum)}
-    for the signals of ``message`` whose raw range holds values the DBC does not allow: value
-    tables, and integer signals (scale 1, offset 0) with a narrower range. A frame with
-    another value passed its CRC by chance: it is corrupt."""
-    allowed: dict[str, frozenset[int] | tuple[float, float]] = {}
-    for signal in message.signals:
-        if signal.choices:
-            allowed[signal.name] = frozenset(int(v) for v in signal.choices)
-        elif (not signal.is_float and signal.scale == 1 and signal.offset == 0
-              and signal.minimum is not None and signal.maximum is not None):
-            raw_low = -(1 << (signal.length - 1)) if signal.is_signed else 0
-            raw_high = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
-            if signal.minimum > raw_low or signal.maximum < raw_high:
-                allowed[signal.name] = (float(signal.minimum), float(signal.maximum))
-    return allowed
-
-
-def within_tables(raw: dict, allowed: dict) -> bool:
-    """True when the raw signal values of one frame (``message.decode(..., scaling=False)``)
-    are all allowed (``allowed_values``)."""
-    return all(rule[0] <= raw[name] <= rule[1] if isinstance(rule, tuple) else int(raw[name]) in rule
-               for name, rule in allowed.items())
 
 
 def builtin_sequence_ids(db) -> dict[str, int]:

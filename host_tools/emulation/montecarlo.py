@@ -174,7 +174,7 @@ class Reduction:
     """Reduced results of R runs, fed output sample by output sample (constant memory).
 
     Per run: horizontal error (m) and its east/north components at each mark (the output
-    sample at or after it, as ``nav.report.error_at``), the maximum over all output samples,
+    sample at or after it, as ``NavErrors.horizontal_error_at_m``), the maximum over all output samples,
     and the horizontal error at ``band_times_s``.
     """
 
@@ -358,7 +358,9 @@ def dask_client(scheduler: str | None, workers: int | None):
             except TimeoutError:
                 raise UsageError(f"--scheduler {scheduler}: the scheduler has no workers") from None
             n = len(client.nthreads())
-            yield client, f"dask: scheduler {scheduler}, {n} worker(s); dashboard {client.dashboard_link or 'none'}"
+            served = "dashboard" in client.scheduler_info().get("services", {})
+            yield client, (f"dask: scheduler {scheduler}, {n} worker(s); "
+                           f"dashboard {client.dashboard_link if served else 'none'}")
         finally:
             client.close()
         return

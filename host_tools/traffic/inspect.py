@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from host_tools.contract.dbc import allowed_values, within_tables
 from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
+from host_tools.contract.layouts import allowed_values, within_tables
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
 

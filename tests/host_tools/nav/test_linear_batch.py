@@ -6,8 +6,8 @@ import numpy as np
 
 from firmware_sim.config import statistical_config_from_dict
 from host_tools.emulation import seam
-from host_tools.nav.linear import run_linear
 from host_tools.nav.linear_batch import LinearBasis, error_terms, realisation_states
+from host_tools.nav.navigate import run_linear
 
 RATE_HZ = 50
 DURATION_S = 1200.0

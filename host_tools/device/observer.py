@@ -49,6 +49,17 @@ class DeviceClock:
         self._earlier_runs = (0, 0.0)                    # samples and wall s of the runs before a reboot
 
     def on_full_counter(self, counter: int, wall_s: float, rate_hz: float | None = None) -> None:
+        """Take a full sample counter.
+
+        Parameters
+        ----------
+        counter : int
+            ImuSync.SampleCounter or ImuFd.Counter.
+        wall_s : float
+            The frame's timestamp, s.
+        rate_hz : float, optional
+            ImuSync.ImuRate, Hz (sets the rate when given).
+        """
         if rate_hz:
             self.rate_hz = float(rate_hz)
         counter = int(counter)
@@ -60,6 +71,16 @@ class DeviceClock:
         self._set(counter, wall_s)
 
     def on_classic_counter(self, low_bits: int, wall_s: float) -> None:
+        """Take a 12-bit classic counter (ImuClassicGimbal.Counter), unwrapped against the
+        latest full counter: the nearer of ahead and behind; ignored before any full counter.
+
+        Parameters
+        ----------
+        low_bits : int
+            The low 12 bits of the sample counter.
+        wall_s : float
+            The frame's timestamp, s.
+        """
         if self.sample_counter is None:
             return  # no full counter yet: a 12-bit counter alone cannot be placed
         step = (int(low_bits) - self.sample_counter) % CLASSIC_COUNTER_MODULUS
@@ -250,8 +271,20 @@ def _fmt_s(value: float | None) -> str:
 
 
 def is_intact(message, msg: can.Message) -> bool:
-    """True when ``msg`` has the length of the DBC ``message``, a Crc that passes the rule and
-    only values the DBC allows (a frame that passed the CRC by chance is corrupt all the same)."""
+    """Whether a frame has its DBC message's length, a Crc that passes the rule, and only
+    values the DBC allows (a frame that passed the CRC by chance is corrupt all the same).
+
+    Parameters
+    ----------
+    message : cantools.database.can.Message
+        The DBC message of the frame's ID.
+    msg : can.Message
+        The frame.
+
+    Returns
+    -------
+    bool
+    """
     if len(msg.data) != message.length or not crc_ok(msg.arbitration_id, msg.data):
         return False
     allowed = _allowed(message)
@@ -273,7 +306,18 @@ class DeviceObserver:
 
     Frames failing their CRC are ignored here (``inspect`` counts them). Only the
     messages that carry time or state are decoded (cantools), so this keeps up with
-    an emulator running faster than real time.
+    an emulator running faster than real time. One per link: ``DeviceLink`` owns it and
+    ``TrafficStats`` takes it.
+
+    Parameters
+    ----------
+    db : cantools.database.can.Database
+        The DBC.
+
+    Attributes
+    ----------
+    clock : DeviceClock
+    timeline : StateTimeline
     """
 
     CLOCK_MESSAGES = ("ImuSync", "ImuFd", "ImuClassicGimbal")

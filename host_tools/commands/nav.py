@@ -38,9 +38,10 @@ def add_arguments(parser) -> None:
                              "(default strapdown); with several, the summary states their differences")
     parser.add_argument("--lat", type=float, default=None, metavar="DEG",
                         help="site latitude, deg (default: the --errors file's, else 37)")
-    parser.add_argument("--truth", default=None, metavar="FILE",
+    parser.add_argument("--truth", default=None, metavar="FILE[,FILE...]",
                         help="truth npz (time_s, latitude_deg, longitude_deg, height_m, velocity_enu_mps, "
-                             "heading_deg, pitch_deg, roll_deg; one row = static); default: the site")
+                             "heading_deg, pitch_deg, roll_deg; one row = static), one for every input or "
+                             "one per input, comma-separated; default: the site")
     parser.add_argument("--errors", default=None, metavar="FILE",
                         help="the emulator's TOML (docs/config.md): site, and the sensor errors that "
                              "drive the simplified and linear models")
@@ -106,6 +107,19 @@ def _labels(args) -> list[str]:
     return labels
 
 
+def _truths(args, errors) -> list[Truth]:
+    """One truth per input: ``--truth`` for all, one per input (comma-separated), or the site."""
+    if not args.truth:
+        return [Truth.static(errors.site)] * len(args.inputs)
+    files = [f.strip() for f in args.truth.split(",")]
+    if len(files) == 1:
+        return [load_truth(files[0])] * len(args.inputs)
+    if len(files) != len(args.inputs) or not all(files):
+        raise UsageError(f"--truth {args.truth!r}: give one file for all inputs or one per input "
+                         f"({len(args.inputs)}), comma-separated")
+    return [load_truth(f) for f in files]
+
+
 def run(args) -> int:
     models = _models(args.model)
     labels = _labels(args)
@@ -122,9 +136,9 @@ def run(args) -> int:
         if not -90.0 < args.lat < 90.0:
             raise UsageError(f"--lat {args.lat}: must be > -90 and < 90")
         errors = dataclasses.replace(errors, site=dataclasses.replace(errors.site, latitude_rad=math.radians(args.lat)))
-    truth = load_truth(args.truth) if args.truth else Truth.static(errors.site)
+    truths = _truths(args, errors)
     results, texts, rows = [], [], []
-    for path, label in zip(args.inputs, labels):
+    for path, label, truth in zip(args.inputs, labels, truths):
         stream = read_input(path)
         alignment, first_row, extra = None, 0, []
         if window_s is not None:

@@ -58,3 +58,17 @@ def test_plot_command_draws_the_raw_imu(tmp_path, capsys, runs):
     gyro = [float(x) for x in text.split("gyro residual mean [")[1].split("]")[0].split(",")]
     assert max(abs(g) for g in gyro) < 2.0
     assert main(["plot", str(rins), "-o", str(tmp_path / "raw.jpg")]) == 2
+
+
+def test_one_truth_per_input(tmp_path, capsys, runs):
+    (sins, rins), errors = runs
+    site = tmp_path / "site.npz"
+    np.savez(site, time_s=[0.0], latitude_deg=[37.0], longitude_deg=[127.0], height_m=[0.0],
+             velocity_enu_mps=[[0.0, 0.0, 0.0]], heading_deg=[0.0], pitch_deg=[0.0], roll_deg=[0.0])
+    out, again = tmp_path / "per.npz", tmp_path / "one.npz"
+    assert main(["nav", str(sins), str(rins), "--truth", f"{site},{site}", "--errors", str(errors), "-o", str(out)]) == 0
+    assert main(["nav", str(sins), str(rins), "--truth", str(site), "--errors", str(errors), "-o", str(again)]) == 0
+    per, one = np.load(out), np.load(again)
+    np.testing.assert_array_equal(per["rins.dpos_m"], one["rins.dpos_m"])
+    assert main(["nav", str(sins), str(rins), "--truth", f"{site},{site},{site}", "-o", str(out)]) == 2
+    assert "give one file for all inputs or one per input (2)" in capsys.readouterr().err

@@ -7,6 +7,7 @@ import sys
 import threading
 from contextlib import contextmanager
 
+from host_tools.arguments import number
 from host_tools.canbus.follow import DEFAULT_IDLE_S
 from host_tools.canbus.formats import SUPPORTED_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH
@@ -28,7 +29,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--follow", action="store_true",
                         help="the log is still being written (.blf, .log): decode it block by block as it grows, "
                              "until it stops growing for --idle seconds or Ctrl-C / SIGTERM, then write OUT")
-    parser.add_argument("--idle", type=float, default=DEFAULT_IDLE_S, metavar="S",
+    parser.add_argument("--idle", type=number(float, 0, 86_400, low_open=True), default=DEFAULT_IDLE_S, metavar="S",
                         help=f"with --follow: the recording has ended after S s without growth (default "
                              f"{DEFAULT_IDLE_S:g})")
     parser.epilog = """\
@@ -69,8 +70,8 @@ def run(args) -> int:
     from host_tools.canbus.imports import import_can_without_mf4
     from host_tools.contract.compiled import compiled_dbc
     from host_tools.contract.dbc import load_user_database
-    from host_tools.exceptions import UsageError
-    from host_tools.traffic.decode.decoder import decode_log
+    from host_tools.outputs import OutputSet
+    from host_tools.traffic.decode.decoder import decode_log, output_paths
 
     suffix = Path(args.log).suffix.lower()
 
@@ -82,12 +83,14 @@ def run(args) -> int:
 
     if suffix != ".mf4" and suffix not in VECTORISED:
         import_can_without_mf4()   # python-can's reader reads this log: without asammdf and pandas
-    if not args.idle > 0:
-        raise UsageError(f"--idle {args.idle}: must be > 0")
-    db = compiled_dbc(args.dbc, load)
-    follow = Follow(idle_s=args.idle) if args.follow else None
-    with _stop_following(follow.stop if follow else threading.Event()):
-        summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu, follow=follow)
+    with OutputSet(inputs=[args.log, args.dbc]) as outputs:     # every output checked before the work
+        for path in output_paths(args.output):
+            outputs.add(path, "-o")
+        db = compiled_dbc(args.dbc, load)
+        follow = Follow(idle_s=args.idle) if args.follow else None
+        with _stop_following(follow.stop if follow else threading.Event()):
+            summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu, follow=follow,
+                                 outputs=outputs)
     for line in summary.lines():
         print(line)
     if not summary.imu_format:

@@ -72,6 +72,8 @@ class SignalLayout:
         if last >= payloads.shape[1]:
             raise ValueError(f"signal {self.name} ends in byte {last}, beyond {payloads.shape[1]}-byte payloads")
         mask = _U64((1 << self.length) - 1) if self.length < 64 else _U64(0xFFFFFFFFFFFFFFFF)
+        if len(payloads) == 0:      # a batch left empty by the length and CRC checks (no buffer to view)
+            return np.zeros(0, dtype=_U64)
         width = payloads.shape[1]
         window = min(first, width - 8)  # an 8-byte word of each row that holds the whole signal, if one does
         if window >= 0 and last - window < 8 and payloads.flags.c_contiguous:
@@ -172,3 +174,28 @@ class MessageLayout:
 def database_layouts(db) -> dict[int, MessageLayout]:
     """{frame ID: MessageLayout} of every message of a cantools database."""
     return {m.frame_id: MessageLayout.from_cantools(m) for m in db.messages}
+
+
+def allowed_values(message) -> dict[str, frozenset[int] | tuple[float, float]]:
+    """{signal: the raw values its value table names (a frozenset), or its (minimum, maximum)}
+    for the signals of ``message`` whose raw range holds values the DBC does not allow: value
+    tables, and integer signals (scale 1, offset 0) with a narrower range. A frame with
+    another value passed its CRC by chance: it is corrupt."""
+    allowed: dict[str, frozenset[int] | tuple[float, float]] = {}
+    for signal in message.signals:
+        if signal.choices:
+            allowed[signal.name] = frozenset(int(v) for v in signal.choices)
+        elif (not signal.is_float and signal.scale == 1 and signal.offset == 0
+              and signal.minimum is not None and signal.maximum is not None):
+            raw_low = -(1 << (signal.length - 1)) if signal.is_signed else 0
+            raw_high = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
+            if signal.minimum > raw_low or signal.maximum < raw_high:
+                allowed[signal.name] = (float(signal.minimum), float(signal.maximum))
+    return allowed
+
+
+def within_tables(raw: dict, allowed: dict) -> bool:
+    """True when the raw signal values of one frame (``message.decode(..., scaling=False)``)
+    are all allowed (``allowed_values``)."""
+    return all(rule[0] <= raw[name] <= rule[1] if isinstance(rule, tuple) else int(raw[name]) in rule
+               for name, rule in allowed.items())

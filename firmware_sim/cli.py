@@ -21,6 +21,7 @@ from . import FIRMWARE_VERSION
 from .config import ConfigError, load_statistical_config
 from .node import FirmwareNode
 from .protocol import DEFAULT_DBC_PATH, load_database
+from .protocol.dbc import contract_problem
 
 ENV_OPT_IN = "RINS_BUS_ENV"     # =1: read python-can's CAN_* environment variables, as with --bus-env
 
@@ -166,9 +167,12 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
         config = statistical.draw(args.seed)   # errors given as distributions: one realisation
         fd = getattr(args, "fd", False) or config.imu.format == "fd"
         try:
-            load_database(args.dbc)
+            db = load_database(args.dbc)
         except Exception as exc:  # cantools raises many kinds for a bad file
             raise UsageError(f"--dbc {args.dbc}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        problem = contract_problem(db)
+        if problem:
+            raise UsageError(f"--dbc {args.dbc}: not the RINS gimbal contract: {problem}")
         kwargs = bus_kwargs(args, fd)
         if args.truth_out is not None:
             check_truth_out(args.truth_out, args.truth_interval, config.imu.rate_hz)

@@ -44,9 +44,13 @@ flushed to the operating system at least every ``flush_interval_s``):
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import logging
 import os
 import re
 import struct
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -55,6 +59,7 @@ import can
 from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
 from can.io.logger import BaseRotatingLogger, SizedRotatingLogger
 
+<<<<<<< HEAD
 from host_tools.canbus.formats import (
     CRASH_SAFE_SUFFIXES,
     ROTATING_SUFFIXES,
@@ -62,6 +67,9 @@ from host_tools.canbus.formats import (
     log_suffix,
     read_suffix,
 )
+=======
+from host_tools.canbus.formats import CRASH_SAFE_SUFFIXES, TEXT_SUFFIXES, check_content, log_suffix
+>>>>>>> main
 from host_tools.canbus.frames import LogReadError
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
@@ -129,9 +137,16 @@ class LogRecorder(can.Listener):
     ``on_error`` keeps the notifier alive and remembers the error in ``errors``.
     """
 
+<<<<<<< HEAD
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0, rotate: tuple[str, float] | None = None):
+=======
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0, on_first_frame=None,
+                 name: str | Path | None = None):
+>>>>>>> main
         self.path = Path(path)
         self.suffix = log_suffix(self.path)
+        self.name = Path(name) if name is not None else self.path   # what to call it (a temporary's final path)
+        self._on_first_frame = on_first_frame   # called once, after the first frame is written
         self.crash_safe = self.suffix in CRASH_SAFE_SUFFIXES
         if rotate is not None and self.suffix not in ROTATING_SUFFIXES:
             raise UsageError(f"{self.path}: python-can rotates {', '.join(ROTATING_SUFFIXES)} logs, not {self.suffix}")
@@ -162,6 +177,9 @@ class LogRecorder(can.Listener):
                 return
             self._writer.on_message_received(msg)
             self.frames_written += 1
+            if self._on_first_frame is not None:
+                first, self._on_first_frame = self._on_first_frame, None
+                first()
 
     def on_error(self, exc: Exception) -> None:
         """Called by the Notifier when a bus or listener raised: keep recording, remember it."""
@@ -279,14 +297,24 @@ def _read_one(path: Path) -> Iterator[can.Message]:
     elif suffix == ".blf":
         tail_problem = _blf_tail_problem(path)
 
+    check_content(path, suffix)
     count = 0
     last_time_s = None
-    try:
-        reader = can.LogReader(path)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
-    except Exception as exc:  # any failure of a third-party parser means a corrupt log
-        raise LogReadError(0, None, _describe(exc)) from None
+    failure = None
+    library_errors = _LibraryErrors()
+    with _quiet_finalizers():
+        try:
+            reader = can.LogReader(path)
+        except OSError as exc:
+            library_errors.close()
+            raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
+        except Exception as exc:  # any failure of a third-party parser means a corrupt log
+            failure = _describe(exc)
+        if failure is not None and suffix == ".mf4":
+            gc.collect()            # asammdf's half-built reader's finalizer runs here, silenced
+    if failure is not None:
+        library_errors.close()
+        raise LogReadError(0, None, failure)
     frames = iter(reader)
     pending = None  # held back one frame: a cut last line must not be yielded
     try:
@@ -306,7 +334,14 @@ def _read_one(path: Path) -> Iterator[can.Message]:
                 count, last_time_s = count + 1, pending.timestamp
             pending = msg
     finally:
-        reader.stop()
+        library_errors.close()
+        with _quiet_finalizers():
+            reader.stop()
+    if pending is not None and library_errors.first:
+        yield pending
+        count, last_time_s, pending = count + 1, pending.timestamp, None
+    if library_errors.first:
+        raise LogReadError(count, last_time_s, f"the reader skipped a damaged part: {library_errors.first}")
     if pending is not None:
         if suffix in TEXT_SUFFIXES and tail_problem:
             raise LogReadError(count, last_time_s, tail_problem)
@@ -314,6 +349,52 @@ def _read_one(path: Path) -> Iterator[can.Message]:
         count, last_time_s = count + 1, pending.timestamp
     if tail_problem:
         raise LogReadError(count, last_time_s, tail_problem)
+
+
+class _LibraryErrors(logging.Handler):
+    """Errors a reader library logs instead of raising (asammdf on a damaged block), kept
+    here instead of printed with a traceback by logging's last resort."""
+
+    LOGGERS = ("asammdf",)
+
+    def __init__(self):
+        super().__init__(logging.ERROR)
+        self.first: str | None = None
+        self._saved = []
+        for name in self.LOGGERS:
+            logger = logging.getLogger(name)
+            self._saved.append((logger, logger.propagate))
+            logger.addHandler(self)
+            logger.propagate = False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.first is None:
+            self.first = record.getMessage().splitlines()[0]
+
+    def close(self) -> None:
+        for logger, propagate in self._saved:
+            logger.removeHandler(self)
+            logger.propagate = propagate
+        self._saved = []
+        super().close()
+
+
+@contextlib.contextmanager
+def _quiet_finalizers():
+    """Silence the "Exception ignored in ...__del__" of a reader library's half-built objects
+    (asammdf's MDF4 on a truncated file) while the block runs; other objects keep the hook."""
+    previous = sys.unraisablehook
+
+    def hook(info):
+        module = getattr(info.object, "__module__", None) or type(info.object).__module__
+        if not str(module).startswith("asammdf"):
+            previous(info)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
 
 
 def _describe(exc: Exception) -> str:

@@ -238,7 +238,7 @@ class LiveMonitor(can.Listener):
             corrupt0, counter0, lost0 = m.corrupt, m.counter_errors, m.lost
         new_errors = (m.corrupt - corrupt0) + (m.counter_errors - counter0) + (m.lost - lost0)
         return MessageRow(m.name, m.frame_id, m.frames, rate, device_rate, dbc_hz,
-                          crc_errors=m.corrupt - m.wrong_length, length_errors=m.wrong_length,
+                          crc_errors=m.corrupt - m.wrong_length - m.out_of_table, length_errors=m.wrong_length,
                           counter_errors=m.counter_errors, lost=m.lost, gaps=m.gaps,
                           new_errors=new_errors, off_rate=off)
 

@@ -49,9 +49,11 @@ from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import ERROR, EXTENDED, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.contract.compiled import CompiledDbc, compiled_dbc
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database
-from host_tools.contract.e2e import batch_crc_ok, check_counters
+from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
 from host_tools.contract.layouts import MessageLayout
+from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.outputs import OutputSet
 from host_tools.traffic.decode.counters import NO_SYNC, SYNC_WINDOW_SAMPLES, full_counters, not_stale
 from host_tools.traffic.decode.imu import IMU_FORMATS, IMU_MESSAGES, ImuAssembler, gap_table
 from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, write_npz
@@ -69,6 +71,7 @@ class MessageIntegrity:
     crc_errors: int = 0
     counter_errors: int = 0
     repeated: int = 0
+    range_errors: int = 0       # CRC good, but a value outside the DBC's value table or range
     kept: int = 0
 
 
@@ -92,6 +95,8 @@ class DecodeSummary:
     stopped_at: str = ""
     damaged: list[Damage] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    reboots: list[tuple[int, float, int, int]] = field(default_factory=list)  # frame, time, counter before, after
+    backward_steps: int = 0     # frames whose timestamp is before the previous frame's of the same message
 
     def damage_text(self) -> str:
         """One line on the damaged stretches skipped ("" when none)."""
@@ -105,11 +110,12 @@ class DecodeSummary:
     def lines(self) -> list[str]:
         out = [f"{self.source_log}: {self.frames_read} frames"
                + (f", {self.error_frames} error frames" if self.error_frames else "")]
-        out.append(f"  {'message':<18}{'frames':>10}{'kept':>10}{'crc err':>9}{'counter err':>12}{'bad len':>9}")
+        out.append(f"  {'message':<18}{'frames':>10}{'kept':>10}{'crc err':>9}{'counter err':>12}{'bad len':>9}"
+                   f"{'bad value':>10}")
         for name, c in self.integrity.items():
             if c.frames:
                 out.append(f"  {name:<18}{c.frames:>10}{c.kept:>10}{c.crc_errors:>9}{c.counter_errors:>12}"
-                           f"{c.length_errors:>9}")
+                           f"{c.length_errors:>9}{c.range_errors:>10}")
         if self.unknown:
             listed = ", ".join(f"0x{i:X} ({n})" for i, n in sorted(self.unknown.items()))
             out.append(f"  unknown IDs: {listed}")
@@ -120,6 +126,11 @@ class DecodeSummary:
                        f"{self.gaps} gaps, missing samples: {reasons}")
         else:
             out.append("  no IMU frames in this log")
+        for frame, time_s, before, after in self.reboots[:5]:
+            out.append(f"  device reboot at frame {frame} (t={time_s:.6f} s): ImuSync counter {before} -> {after}; "
+                       "the IMU stream is split there (imu_run_start)")
+        if len(self.reboots) > 5:
+            out.append(f"  ... {len(self.reboots)} device reboots in all ({len(self.reboots) + 1} runs)")
         out += [f"  warning: {w}" for w in self.warnings]
         if self.damaged:
             out.append(f"  warning: {self.damage_text()}")
@@ -132,6 +143,7 @@ class _MessageState:
     last_counter: int | None = None   # raw Counter of the last CRC-good frame (for counter_errors)
     last_full: int | None = None      # unwrapped IMU counter of the last kept frame
     last_low: int | None = None       # its Counter as sent (mod the Counter's width)
+    last_time_s: float = -np.inf      # timestamp of the message's last frame
 
 
 class LogDecoder:
@@ -152,14 +164,23 @@ class LogDecoder:
         self.latest_sync: int | None = None
         self.carry: dict[str, tuple[dict[str, np.ndarray], np.ndarray]] = {}
         self.frame_index = 0
+        self.allowed = {m.name: m.allowed() for m in db.messages}
+        self.messages = list(db.messages)
+        sync = self.by_name["ImuSync"]
+        self.sync_id, self.sync_length = sync.frame_id, sync.length
+        self.sync_counter = sync.signal("SampleCounter")
+        self.imu_counter = {self.by_name[n].frame_id: self.by_name[n].signal("Counter") for n in IMU_MESSAGES}
+        self.runs: list[tuple[int, ImuAssembler | None]] = []   # (first IMU row, assembler) of each ended run
+        self.run_start_row = 0
+        self._last_sync: tuple[int, int] | None = None   # (frame index, SampleCounter) of the last intact ImuSync
+        self._pending: list[tuple[FrameBlock, np.ndarray]] = []
+        self._in_chunk = 0
 
     # -- per chunk ------------------------------------------------------------
     def consume(self, blocks: Iterable[FrameBlock]) -> None:
         """Process the frames of ``blocks`` ``CHUNK_FRAMES`` (error frames not counted) at a
         time, grouped by ID; the frames read before the iterator raises (a bad log) are
         processed before it propagates."""
-        pending: list[tuple[FrameBlock, np.ndarray]] = []
-        in_chunk = 0
         try:
             for block in blocks:
                 index = self.frame_index + np.arange(len(block), dtype=np.int64)
@@ -169,17 +190,81 @@ class LogDecoder:
                     self.summary.error_frames += int(np.count_nonzero(error))
                     block, index = block.take(~error), index[~error]
                 while len(block):
-                    room = CHUNK_FRAMES - in_chunk
-                    pending.append((block.take(slice(0, room)), index[:room]))
-                    in_chunk += len(pending[-1][1])
-                    block, index = block.take(slice(room, None)), index[room:]
-                    if in_chunk >= CHUNK_FRAMES:
-                        self._process(*_joined(pending))
-                        pending, in_chunk = [], 0
+                    cut = self._reboot_cut(block, index)
+                    if cut is None:
+                        self._feed(block, index)
+                        break
+                    self._feed(block.take(slice(0, cut)), index[:cut])
+                    self._end_run()
+                    block, index = block.take(slice(cut, None)), index[cut:]
         finally:
             self.summary.frames_read = self.frame_index
-            if pending:
-                self._process(*_joined(pending))
+            self._flush()
+
+    def _feed(self, block: FrameBlock, index: np.ndarray) -> None:
+        """Gather frames into chunks of ``CHUNK_FRAMES``, processing each full one."""
+        while len(block):
+            room = CHUNK_FRAMES - self._in_chunk
+            self._pending.append((block.take(slice(0, room)), index[:room]))
+            self._in_chunk += len(self._pending[-1][1])
+            block, index = block.take(slice(room, None)), index[room:]
+            if self._in_chunk >= CHUNK_FRAMES:
+                self._flush()
+
+    def _flush(self) -> None:
+        if self._pending:
+            pending, self._pending, self._in_chunk = self._pending, [], 0
+            self._process(*_joined(pending))
+
+    # -- device reboots -------------------------------------------------------
+    def _reboot_cut(self, block: FrameBlock, index: np.ndarray) -> int | None:
+        """Where in ``block`` the device's next run starts, or None: an intact ImuSync whose
+        SampleCounter is well behind the one before (a reboot, or a log appended to itself).
+
+        Between the last ImuSync of the old run and the first of the new one, an IMU frame
+        belongs to the new run when its Counter is nearer (backwards) to the new sync's
+        counter than (forwards) to the old one's; the new run starts at the first such frame.
+        Old frames before this block (a chunk boundary in between) stay in the old run.
+        """
+        rows = np.flatnonzero((block.arbitration_id == self.sync_id) & ~block.has(EXTENDED)
+                              & (block.length == self.sync_length))
+        if not rows.size or block.payload.shape[1] < self.sync_length:
+            return None
+        payloads = np.ascontiguousarray(block.payload[rows, : self.sync_length])
+        intact = batch_crc_ok(self.sync_id, payloads)
+        rows, counters = rows[intact], self.sync_counter.raw(payloads[intact]).astype(np.int64)
+        if not rows.size:
+            return None
+        before = np.concatenate([[counters[0] if self._last_sync is None else self._last_sync[1]], counters[:-1]])
+        drops = np.flatnonzero(counters + REBOOT_DROP_SAMPLES < before)
+        if not drops.size:
+            self._last_sync = (int(index[rows[-1]]), int(counters[-1]))
+            return None
+        at = int(drops[0])
+        old, new = int(before[at]), int(counters[at])
+        start = int(rows[at - 1]) + 1 if at else 0
+        cut = int(rows[at])
+        for frame_id, signal in self.imu_counter.items():
+            width = (signal.start + signal.length + 7) // 8
+            span = np.flatnonzero((block.arbitration_id[start:cut] == frame_id) & (block.length[start:cut] >= width))
+            if span.size and block.payload.shape[1] >= width:
+                low = signal.raw(np.ascontiguousarray(block.payload[start + span, :width])).astype(np.int64)
+                modulus = 1 << signal.length
+                newer = np.mod(new - low, modulus) < np.mod(low - old, modulus)
+                if newer.any():
+                    cut = min(cut, start + int(span[int(np.argmax(newer))]))
+        self.summary.reboots.append((int(index[rows[at]]), float(block.timestamp_s[rows[at]]), old, new))
+        self._last_sync = (int(index[rows[at]]), new)
+        return cut
+
+    def _end_run(self) -> None:
+        """The device's run ended (a reboot follows): finish its IMU stream, start afresh."""
+        self._flush()
+        self.finish()
+        self.runs.append((self.run_start_row, self.imu))
+        self.run_start_row = self.spool.columns["imu_sample_counter"][2]
+        self.state = {m.name: _MessageState() for m in self.messages}
+        self.imu, self.latest_sync, self.carry = None, None, {}
 
     def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
@@ -212,6 +297,10 @@ class LogDecoder:
         counts.frames += len(index)
         right_length = lengths == layout.length
         counts.length_errors += int(np.count_nonzero(~right_length))
+        state = self.state[layout.name]
+        if times.size:
+            self.summary.backward_steps += int(np.count_nonzero(np.diff(times, prepend=state.last_time_s) < 0))
+            state.last_time_s = float(times[-1])
         index, times = index[right_length], times[right_length]
         payloads = (np.ascontiguousarray(payload[right_length, : layout.length]) if payload.shape[1] >= layout.length
                     else np.empty((0, layout.length), np.uint8))
@@ -219,9 +308,12 @@ class LogDecoder:
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
         payloads, index, times = payloads[crc_good], index[crc_good], times[crc_good]
+        in_range = _within_tables(layout, payloads, self.allowed[layout.name])
+        if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
+            counts.range_errors += int(np.count_nonzero(~in_range))
+            payloads, index, times = payloads[in_range], index[in_range], times[in_range]
         counter_signal = layout.signal("Counter")
         counter = counter_signal.decode(payloads)
-        state = self.state[layout.name]
         modulus = 1 << counter_signal.length
         check = check_counters(counter, modulus, previous=state.last_counter)
         repeated = check.repeated
@@ -374,8 +466,21 @@ class LogDecoder:
             self._imu({}, {}, final=True)
 
 
+def output_paths(out_path: str | Path) -> list[Path]:
+    """The files ``decode_log`` writes for ``out_path`` whatever the log holds: OUT.npz, or
+    OUT.imu.csv, OUT.gaps.csv, OUT.summary.csv (OUT.<Message>.csv come on top, per message)."""
+    out_path = Path(out_path)
+    if out_path.suffix.lower() not in (".npz", ".csv"):
+        raise UsageError(f"-o {out_path}: the output must end in .npz or .csv")
+    if out_path.suffix.lower() == ".npz":
+        return [out_path]
+    base = out_path.with_suffix("")
+    return [base.with_name(f"{base.name}.{table}.csv") for table in ("imu", "gaps", "summary")]
+
+
 def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages: bool = True,
-               follow: Follow | None = None, python_can: bool = False) -> DecodeSummary:
+               follow: Follow | None = None, python_can: bool = False,
+               outputs: OutputSet | None = None) -> DecodeSummary:
     """Decode ``log_path`` into ``out_path`` (``.npz``, or ``.csv`` for one CSV per table).
 
     The log is read block by block (``host_tools.canbus.blocks.open_log``: the vectorised
@@ -383,15 +488,17 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
     ``python_can``); ``follow`` decodes a log still being written. A log that stops early
     (``LogReadError``) is decoded up to there, the outputs are written and
     ``summary.stopped_at`` says where and why; damaged stretches the reader skipped are
-    in ``summary.damaged``. Each output is written to a temporary name and renamed when
-    complete, so nothing half-written replaces a file.
+    in ``summary.damaged``; a log of which no frame could be read is a ``CommandError``
+    and nothing is written. At a device reboot the IMU stream is split (``imu_run_start``).
+    The files go through ``outputs`` (``host_tools.outputs``: temporaries, replaced on
+    success; the caller has added ``output_paths(out_path)``); without it, one is made here.
     """
     out_path = Path(out_path)
-    kind = out_path.suffix.lower()
-    if kind not in (".npz", ".csv"):
-        raise UsageError(f"{out_path}: the output must end in .npz or .csv")
-    if not out_path.parent.is_dir():
-        raise UsageError(f"{out_path.parent}: no such directory")
+    if outputs is None:
+        with OutputSet(inputs=[log_path]) as own:
+            for path in output_paths(out_path):
+                own.add(path, "-o")
+            return decode_log(log_path, out_path, db, keep_imu_messages, follow, python_can, own)
     reader = open_log(log_path, follow=follow, python_can=python_can)
     db = _compiled(db)
     try:
@@ -409,24 +516,68 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
             decoder.summary.stopped_at = str(exc)
         decoder.summary.damaged = list(reader.damaged)
         decoder.finish()
+        decoder.runs.append((decoder.run_start_row, decoder.imu))
         summary = decoder.summary
-        gaps = gap_table(spool.blocks("imu_sample_counter"), decoder.imu)
+        if summary.frames_read == 0:
+            why = f": {summary.stopped_at}" if summary.stopped_at else " (an empty log)"
+            raise CommandError(f"{log_path}: no frame could be read{why}; nothing written")
+        _order_warnings(summary)
+        gaps = _gaps_by_run(spool, decoder.runs)
         summary.samples = spool.columns["imu_sample_counter"][2]
         summary.gaps = len(gaps[0])
         summary.missing_by_reason = {r: int(gaps[1][gaps[2] == r].sum()) for r in ("lost", "crc", "counter")}
         scalars = _scalars(db, summary, gaps)
-        if kind == ".npz":
-            summary.outputs = [write_npz(out_path, scalars, spool, summary.imu_rate_hz)]
+        scalars["imu_run_start"] = np.array([row for row, _ in decoder.runs], np.int64)
+        scalars["reboot_frame_index"] = np.array([r[0] for r in summary.reboots], np.int64)
+        scalars["reboot_time_s"] = np.array([r[1] for r in summary.reboots], np.float64)
+        if out_path.suffix.lower() == ".npz":
+            write_npz(outputs.temporary(out_path), scalars, spool, summary.imu_rate_hz)
+            summary.outputs = [out_path]
         else:
-            summary.outputs = write_csvs(out_path, scalars, spool, summary.imu_rate_hz)
+            summary.outputs = write_csvs(out_path, scalars, spool, summary.imu_rate_hz, outputs)
     return summary
+
+
+def _order_warnings(summary: DecodeSummary) -> None:
+    """Warn about frames out of order: timestamps going back, Counters broken in most frames."""
+    if summary.backward_steps:
+        summary.warnings.append(f"timestamps go back {summary.backward_steps} times within a message: the frames "
+                                "are out of order (a reversed, shuffled or merged log?); decoded in file order")
+    jumbled = out_of_order((name, c.frames, c.counter_errors) for name, c in summary.integrity.items())
+    if jumbled:
+        summary.warnings.append(f"the Counter breaks its sequence in most frames of {', '.join(jumbled)}: the "
+                                "frames are out of order (a reversed or shuffled log?), or not this device's")
+
+
+def _gaps_by_run(spool: Spool, runs: list[tuple[int, ImuAssembler | None]]):
+    """The gap table run by run (the sample counter restarts at a reboot), with each gap's run."""
+    ends = [start for start, _ in runs[1:]] + [spool.columns["imu_sample_counter"][2]]
+    parts = []
+    for run, ((start, imu), stop) in enumerate(zip(runs, ends)):
+        table = gap_table(spool.blocks("imu_sample_counter", start=start, stop=stop), imu)
+        parts.append((*table, np.full(len(table[0]), run, np.int64)))
+    return tuple(np.concatenate([part[k] for part in parts]) for k in range(4))
+
+
+def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:
+    """Bool mask of the payloads whose every value is one the DBC allows (``contract.layouts.allowed_values``)."""
+    ok = np.ones(len(payloads), bool)
+    if not len(payloads):
+        return ok
+    for name, rule in allowed.items():
+        values = layout.signal(name).decode(payloads)
+        if isinstance(rule, tuple):
+            ok &= (values >= rule[0]) & (values <= rule[1])
+        else:
+            ok &= np.isin(values, np.fromiter(rule, np.int64))
+    return ok
 
 
 def _scalars(db, summary: DecodeSummary, gaps) -> dict[str, np.ndarray]:
     out = {"imu_rate_hz": np.float64(summary.imu_rate_hz), "imu_format": np.array(summary.imu_format),
-           "gap_start_counter": gaps[0], "gap_length": gaps[1], "gap_reason": gaps[2]}
+           "gap_start_counter": gaps[0], "gap_length": gaps[1], "gap_reason": gaps[2], "gap_run": gaps[3]}
     for name, c in summary.integrity.items():
-        for key in ("frames", "crc_errors", "counter_errors", "length_errors", "repeated"):
+        for key in ("frames", "crc_errors", "counter_errors", "length_errors", "repeated", "range_errors"):
             out[f"integrity.{name}.{key}"] = np.int64(getattr(c, key))
     ids = sorted(summary.unknown)
     out["unknown_ids"] = np.array(ids, np.int64)
@@ -462,6 +613,7 @@ def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:
         out = Path(tmp) / "decoded.npz"
         summary = decode_log(log_path, out, db)
         if summary.stopped_at:
-            raise CommandError(f"{log_path}: {summary.stopped_at}")
+            raise CommandError(f"{log_path}: {summary.stopped_at}; `rins-host decode {log_path} -o OUT.npz` "
+                               "keeps what was read, and nav reads that")
         with np.load(out, allow_pickle=False) as npz:
             return {key: npz[key] for key in npz.files}

@@ -1,18 +1,20 @@
 """The decoded output: columns spooled to disk chunk by chunk (``Spool``), then assembled
 into an ``.npz`` (zip64, stored, streamed in blocks) or one CSV per table, each written
-under a temporary name and renamed when complete (docs/decoded-format.md).
+to its temporary of ``host_tools.outputs`` (replaced when the whole decode succeeded;
+docs/decoded-format.md).
 """
 
 from __future__ import annotations
 
 import csv
-import os
 import shutil
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+
+from host_tools.outputs import OutputSet
 
 SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when assembling the output
 
@@ -45,12 +47,17 @@ class Spool:
             self.columns[key] = (np.dtype(dtype), tail, 0)
             self.raw_file(key).touch()
 
-    def blocks(self, key: str, rows: int = SPOOL_BLOCK_ROWS) -> Iterator[np.ndarray]:
+    def blocks(self, key: str, rows: int = SPOOL_BLOCK_ROWS, start: int = 0,
+               stop: int | None = None) -> Iterator[np.ndarray]:
+        """Rows ``start`` to ``stop`` (default: all) of a column, ``rows`` at a time."""
         dtype, tail, total = self.columns[key]
+        stop = total if stop is None else stop
         row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
         with open(self.raw_file(key), "rb") as f:
-            for _ in range(0, total, rows):
-                yield np.frombuffer(f.read(rows * row_bytes), dtype=dtype).reshape((-1, *tail))
+            f.seek(start * row_bytes)
+            for first in range(start, stop, rows):
+                count = min(rows, stop - first)
+                yield np.frombuffer(f.read(count * row_bytes), dtype=dtype).reshape((-1, *tail))
 
 
 def imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
@@ -83,9 +90,9 @@ def _shape(spool: Spool, key: str) -> tuple[np.dtype, tuple[int, ...]]:
 
 
 def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float) -> Path:
-    """An ``np.load``-able .npz (stored, zip64), each spooled column streamed in blocks."""
-    partial = path.with_name(path.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+    """An ``np.load``-able .npz (stored, zip64) at ``path`` (a temporary of ``host_tools.outputs``),
+    each spooled column streamed in blocks."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
         for key, value in scalars.items():
             with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asarray(value), allow_pickle=False)
@@ -100,7 +107,6 @@ def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz:
                 else:
                     with open(spool.raw_file(key), "rb") as raw:
                         shutil.copyfileobj(raw, f, 16 << 20)
-    os.replace(partial, path)
     return path
 
 
@@ -114,31 +120,31 @@ _IMU_CSV = (("imu_sample_counter", ["sample_counter"]), ("imu_time_s", ["time_s"
 
 
 def _write_table_csv(path: Path, header: list[str], keys: list[str], spool: Spool, rate_hz: float) -> Path:
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "w", newline="") as f:
+    with open(path, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         streams = [_column_blocks(spool, key, rate_hz) for key in keys]
         for blocks in zip(*streams):
             columns = [b.reshape(len(b), -1) for b in blocks]
             formats = [("%d" if c.dtype.kind in "biu" else "%.17g") for c in columns for _ in range(c.shape[1])]
             np.savetxt(f, np.hstack([c.astype(np.float64) for c in columns]), fmt=formats, delimiter=",")
-    os.replace(partial, path)
     return path
 
 
-def write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float) -> list[Path]:
-    """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars)."""
+def write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float,
+               outputs: OutputSet) -> list[Path]:
+    """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars), each
+    written to its temporary in ``outputs`` (which holds the first three already; the
+    per-message ones are added here)."""
     base = path.with_suffix("")
-    written = [_write_table_csv(base.with_name(base.name + ".imu.csv"), [h for _, hs in _IMU_CSV for h in hs],
-                                [k for k, _ in _IMU_CSV], spool, rate_hz)]
-    gaps = base.with_name(base.name + ".gaps.csv")
-    with open(gaps.with_name(gaps.name + ".partial"), "w", newline="") as f:
+    imu, gaps, summary = (base.with_name(f"{base.name}.{table}.csv") for table in ("imu", "gaps", "summary"))
+    _write_table_csv(outputs.temporary(imu), [h for _, hs in _IMU_CSV for h in hs], [k for k, _ in _IMU_CSV],
+                     spool, rate_hz)
+    with open(outputs.temporary(gaps), "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["start_counter", "length", "reason"])
+        writer.writerow(["start_counter", "length", "reason", "run"])
         writer.writerows(zip(scalars["gap_start_counter"].tolist(), scalars["gap_length"].tolist(),
-                             scalars["gap_reason"].tolist()))
-    os.replace(gaps.with_name(gaps.name + ".partial"), gaps)
-    written.append(gaps)
+                             scalars["gap_reason"].tolist(), scalars["gap_run"].tolist()))
+    written = [imu, gaps]
     messages: dict[str, list[str]] = {}
     for key in spool.columns:
         if key.startswith("msg."):
@@ -146,10 +152,10 @@ def write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz
             messages.setdefault(name, []).append(signal)
     for name, signals in messages.items():
         ordered = ["time_s"] + [s for s in signals if s != "time_s"]
-        written.append(_write_table_csv(base.with_name(f"{base.name}.{name}.csv"), ordered,
-                                        [f"msg.{name}.{s}" for s in ordered], spool, rate_hz))
-    summary = base.with_name(base.name + ".summary.csv")
-    with open(summary.with_name(summary.name + ".partial"), "w", newline="") as f:
+        table = outputs.add(base.with_name(f"{base.name}.{name}.csv"), "-o")
+        _write_table_csv(outputs.temporary(table), ordered, [f"msg.{name}.{s}" for s in ordered], spool, rate_hz)
+        written.append(table)
+    with open(outputs.temporary(summary), "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["key", "value"])
         for key, value in scalars.items():
@@ -157,6 +163,7 @@ def write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz
                 writer.writerow([key, value.item()])
         for frame_id, count in zip(scalars["unknown_ids"].tolist(), scalars["unknown_counts"].tolist()):
             writer.writerow([f"unknown.0x{frame_id:X}", count])
-    os.replace(summary.with_name(summary.name + ".partial"), summary)
+        for key in ("imu_run_start", "reboot_frame_index", "reboot_time_s"):
+            writer.writerow([key, " ".join(map(str, scalars[key].tolist()))])
     written.append(summary)
     return written

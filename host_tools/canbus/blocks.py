@@ -26,11 +26,7 @@ from pathlib import Path
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.follow import Follow
-<<<<<<< HEAD
-from host_tools.canbus.formats import read_suffix
-=======
-from host_tools.canbus.formats import check_content, log_suffix
->>>>>>> main
+from host_tools.canbus.formats import check_content, read_suffix
 from host_tools.canbus.frames import Damage, FrameBlock, LogReadError
 from host_tools.exceptions import UsageError
 
@@ -74,12 +70,8 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
     suffix = read_suffix(path)
     if not path.is_file():
         raise UsageError(f"{path}: no such log file")
-<<<<<<< HEAD
-    if python_can or suffix not in VECTORISED or _rotated(path):
-=======
     check_content(path, suffix)              # another format under this suffix: one line, not a parse
-    if python_can or suffix not in VECTORISED:
->>>>>>> main
+    if python_can or suffix not in VECTORISED or _rotated(path):
         if follow is not None:
             raise UsageError(f"{path}: --follow reads .blf and .log logs only, not a rotated set")
         return MessageBlocks(path)

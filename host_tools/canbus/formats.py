@@ -1,16 +1,11 @@
 """Which log formats the host reads and writes, chosen by the file's suffix (python-can's).
 
 ``.asc``, ``.blf``, ``.log`` (candump -L), ``.csv`` always; ``.mf4`` when asammdf is
-<<<<<<< HEAD
 importable (``pip install -e '.[mf4]'``) are written (``log_suffix``: record, run). Read
 (``read_suffix``: decode, inspect, nav, monitor --replay) is every format python-can
 reads: also ``.trc``, ``.db`` and the gzipped text formats; ``FORMAT_LOSSES`` says what
-each loses. This module imports nothing heavy (no python-can).
-=======
-importable (``pip install -e '.[mf4]'``). ``.trc`` drops FD frames and ``.db`` the FD
-flags, so they are not offered. ``check_content`` refuses a file whose first bytes show
-another format than its suffix. This module imports nothing heavy (no python-can).
->>>>>>> main
+each loses. ``check_content`` refuses a file whose first bytes show another format than its
+suffix. This module imports nothing heavy (no python-can).
 """
 
 from __future__ import annotations

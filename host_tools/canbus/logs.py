@@ -59,17 +59,14 @@ import can
 from can.io.blf import FILE_HEADER_STRUCT, OBJ_HEADER_BASE_STRUCT, BLFWriter
 from can.io.logger import BaseRotatingLogger, SizedRotatingLogger
 
-<<<<<<< HEAD
 from host_tools.canbus.formats import (
     CRASH_SAFE_SUFFIXES,
     ROTATING_SUFFIXES,
     TEXT_SUFFIXES,
+    check_content,
     log_suffix,
     read_suffix,
 )
-=======
-from host_tools.canbus.formats import CRASH_SAFE_SUFFIXES, TEXT_SUFFIXES, check_content, log_suffix
->>>>>>> main
 from host_tools.canbus.frames import LogReadError
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
@@ -137,12 +134,8 @@ class LogRecorder(can.Listener):
     ``on_error`` keeps the notifier alive and remembers the error in ``errors``.
     """
 
-<<<<<<< HEAD
-    def __init__(self, path: str | Path, flush_interval_s: float = 1.0, rotate: tuple[str, float] | None = None):
-=======
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0, on_first_frame=None,
-                 name: str | Path | None = None):
->>>>>>> main
+                 name: str | Path | None = None, rotate: tuple[str, float] | None = None):
         self.path = Path(path)
         self.suffix = log_suffix(self.path)
         self.name = Path(name) if name is not None else self.path   # what to call it (a temporary's final path)

@@ -9,10 +9,6 @@ from pathlib import Path
 from host_tools.arguments import number
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-<<<<<<< HEAD
-from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
-from host_tools.emulation.seam import load_emulator_config, require_one_period, with_vehicle
-=======
 from host_tools.emulation.cases import (
     Case,
     add_vehicle_and_align_arguments,
@@ -20,9 +16,8 @@ from host_tools.emulation.cases import (
     check_case_duration,
     run_cases,
 )
-from host_tools.emulation.seam import load_emulator_config, with_vehicle
+from host_tools.emulation.seam import load_emulator_config, require_one_period, with_vehicle
 from host_tools.error_config import load_error_config
->>>>>>> main
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
 from host_tools.nav.report import error_table_lines, table_marks_h

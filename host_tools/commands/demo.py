@@ -22,12 +22,8 @@ from host_tools.commands.validate import executed_verdict
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
-<<<<<<< HEAD
 from host_tools.emulation.seam import load_emulator_config, require_one_period, with_vehicle
-=======
-from host_tools.emulation.seam import load_emulator_config, with_vehicle
 from host_tools.error_config import load_error_config
->>>>>>> main
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
 from host_tools.nav.report import metres_and_nmi as _m
@@ -80,27 +76,8 @@ def run(args) -> int:
     config = with_vehicle(load_emulator_config(args.errors, rate_hz=args.imu_rate), args.vehicle)
     load_error_config(args.errors)
     align_s = parse_window(args.align)
-<<<<<<< HEAD
     sequence_id, motions = resolve_sequence(args.sequence, load_database())   # refused before anything runs
     require_one_period(config, args.sequence, sequence_id, motions, duration_s)
-    started = time.monotonic()
-    print(f"demo: {args.sequence} against a fixed IMU, {format_duration(duration_s)} simulated, "
-          f"{'CAN FD' if args.fd else 'classic CAN'} at {config.imu.rate_hz} Hz, errors {args.errors}",
-          flush=True)
-    rins, sins = run_cases([Case(f"RINS {args.sequence}", args.sequence, "rins"),
-                            Case("SINS (fixed at A)", None, "sins")],
-                           args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                           imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
-                           align_method=args.align_method)
-    summary = _summary(args, duration_s, config, rins, sins, time.monotonic() - started)
-    figures = _figures(args.out, rins, sins)
-    summary["files"] = sorted(p.name for p in args.out.iterdir() if p.is_file()
-                              and p.suffix in (".blf", ".npz", ".png")) + ["summary.md", "summary.json"]
-    text = _markdown(summary)
-    (args.out / "summary.md").write_text(text)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-=======
-    resolve_sequence(args.sequence, load_database())      # refused before anything runs
     with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # DIR's earlier files stay unless all succeeds
         staging = outputs.staging_dir(args.out)
         started = time.monotonic()
@@ -119,7 +96,6 @@ def run(args) -> int:
         text = _markdown(summary)
         (staging / "summary.md").write_text(text)
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
->>>>>>> main
     print(text)
     print(f"wrote {args.out}/: " + ", ".join(summary["files"]) + f" ({len(figures)} plots)")
     return 0

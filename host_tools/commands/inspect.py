@@ -9,7 +9,6 @@ from pathlib import Path
 
 import can
 
-from host_tools.arguments import number
 from host_tools.canbus.blocks import open_log
 from host_tools.canbus.buses import (
     BUS_EXAMPLES,
@@ -38,14 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", nargs="?", type=Path, metavar="LOG",
                         help="a log file (.asc .blf .log .csv .mf4); omit it and give --interface to inspect live")
     add_bus_arguments(parser)
-<<<<<<< HEAD
     parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
                         help=f"live: listen for D of WALL time (90s, 10m, 1.5h; a bare number is seconds; "
                              f"default {LIVE_DURATION_S:g} s; Ctrl-C ends it early, with the report)")
-=======
-    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="S",
-                        help=f"live: listen for S s of wall time (default {LIVE_DURATION_S:g}; Ctrl-C ends it early)")
->>>>>>> main
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the DBC (default: %(default)s)")
     parser.epilog = (
         "Log timestamps are the recorder's wall clock: rates and periods are wall-clock\n"
@@ -62,31 +56,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-<<<<<<< HEAD
-=======
-def print_report(report: InspectReport, source: str) -> None:
-    """The report as text, on stdout."""
-    print(f"{source}: {report.frames} frames over {report.span_s:.3f} s")
-    for line in report.notes():
-        print(line)
-    note = report.speed_note()
-    if note:
-        print(note)
-    for line in report.format_table():
-        print(line)
-    print(report.format_unknown())
-    for line in report.format_load():
-        print(line)
-    if report.error_frames or report.remote_frames:
-        print(f"error frames: {report.error_frames}, remote frames: {report.remote_frames}")
-    print("state timeline:")
-    for line in report.observer.timeline.format_lines():
-        print(f"  {line}")
-    faults = report.observer.timeline.faults_seen()
-    print(f"faults seen: {', '.join(faults) or 'none'}")
-
-
->>>>>>> main
 def _inspect_log(path: Path, stats: TrafficStats) -> str | None:
     """Feed the log to ``stats`` (read by ``canbus.blocks.open_log``, the readers decode uses);
     return what went wrong (where reading stopped, damaged stretches skipped), None if nothing."""
@@ -129,14 +98,7 @@ def _inspect_live(args, stats: TrafficStats) -> bool:
 
 
 def run(args) -> int:
-<<<<<<< HEAD
     live = live_bus_wanted(args, args.log, "a LOG file")
-=======
-    live = bus_requested(args)
-    if live == (args.log is not None):
-        raise UsageError("give either a LOG file or a bus (--interface IFACE --channel CH), not both"
-                         if live else "give a LOG file, or a bus to inspect live (--interface IFACE --channel CH)")
->>>>>>> main
     db = load_user_database(args.dbc)
     bitrate, data_bitrate = bus_bitrates(args)
     stats = TrafficStats(db, bitrate=bitrate or DEFAULT_BITRATE, data_bitrate=data_bitrate or DEFAULT_DATA_BITRATE)

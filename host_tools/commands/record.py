@@ -9,17 +9,11 @@ from pathlib import Path
 
 import can
 
-from host_tools.arguments import number
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
-<<<<<<< HEAD
 from host_tools.canbus.logs import LogRecorder, log_set, log_suffix, parse_rotation
 from host_tools.durations import duration_arg
 from host_tools.exceptions import CommandError, UsageError
-=======
-from host_tools.canbus.logs import LogRecorder, log_suffix
-from host_tools.exceptions import CommandError
 from host_tools.outputs import OutputSet
->>>>>>> main
 
 NAME = "record"
 HELP = "record every frame of a bus to a log (.asc .blf .log .csv, .mf4 with the extra)"
@@ -29,7 +23,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="the log to write; its suffix picks the format")
-<<<<<<< HEAD
     parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
                         help="stop after D of WALL time (90s, 10m, 1.5h, 3d; a bare number is seconds; "
                              "default: until Ctrl-C or SIGTERM)")
@@ -37,10 +30,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start a new file after SIZE (10MB, 500kB, 2MiB) or TIME of the frames' "
                              "timestamps (30s, 10m, 1h): python-can's rotating loggers; the file written so "
                              "far becomes LOG-STEM_<date>T<time>_#NNN.SUFFIX (.asc .blf .csv .log)")
-=======
-    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="S",
-                        help="stop after S s of wall time (default: until Ctrl-C or SIGTERM)")
->>>>>>> main
     parser.epilog = (
         "The log is written as frames arrive and flushed at least every second, so a\n"
         "killed recorder leaves a readable log up to the last flush (.mf4 excepted).\n"
@@ -87,29 +76,30 @@ def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> 
 
 def run(args) -> int:
     log_suffix(args.output)
-<<<<<<< HEAD
-    bus = open_bus(args)
-    try:
-        recorder = LogRecorder(args.output, rotate=args.rotate)
-        started = time.monotonic()
-        ended = record(bus, recorder, args.duration)
-    finally:
-        close_bus(bus)
-=======
-    with OutputSet() as outputs:
-        outputs.add(args.output, "-o")
+    if args.rotate:
+        # python-can's rotating logger renames the file it writes as it goes, so the set is
+        # written under the log's own name (it cannot be committed as one file)
         bus = open_bus(args)
         try:
-            # the log replaces an earlier one from its first frame on (crash-safe under its own name)
-            recorder = LogRecorder(outputs.temporary(args.output), name=args.output,
-                                   on_first_frame=lambda: outputs.commit_now(args.output))
+            recorder = LogRecorder(args.output, rotate=args.rotate)
             started = time.monotonic()
             ended = record(bus, recorder, args.duration)
         finally:
             close_bus(bus)
-        if not recorder.frames_written:
-            outputs.mark_empty(args.output)
->>>>>>> main
+    else:
+        with OutputSet() as outputs:
+            outputs.add(args.output, "-o")
+            bus = open_bus(args)
+            try:
+                # the log replaces an earlier one from its first frame on (crash-safe under its own name)
+                recorder = LogRecorder(outputs.temporary(args.output), name=args.output,
+                                       on_first_frame=lambda: outputs.commit_now(args.output))
+                started = time.monotonic()
+                ended = record(bus, recorder, args.duration)
+            finally:
+                close_bus(bus)
+            if not recorder.frames_written:
+                outputs.mark_empty(args.output)
     print(f"recorded {recorder.frames_written} frames in {time.monotonic() - started:.1f} s to {args.output}"
           + ("" if ended == "done" else f" ({ended})"))
     if recorder.rotations:

@@ -11,14 +11,10 @@ from host_tools.canbus.logs import LogRecorder, log_suffix
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.device.link import IDENTITY_TIMEOUT_S, DeviceLink
 from host_tools.device.session import DeviceSession
-<<<<<<< HEAD
 from host_tools.durations import duration_arg
-from host_tools.exceptions import CommandError, UsageError
-=======
 from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS
 from host_tools.exceptions import CommandError
 from host_tools.outputs import OutputSet
->>>>>>> main
 from host_tools.sequences.motions import format_sequence, resolve_sequence
 from host_tools.traffic.inspect import TrafficStats
 
@@ -31,9 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sequence", required=True, metavar="NAME_OR_STEPS",
                         help="a built-in sequence (OPT8, OPT16, FLIP_Z) or steps 'Az+ Dz+ Ax+ ...' "
                              "(closed and chained; uploaded before the start)")
-<<<<<<< HEAD
-    parser.add_argument("--rate", type=float, metavar="DEG_S", help="gimbal rate to set (SET_RATE), deg/s")
-    parser.add_argument("--dwell", type=float, metavar="S", help="dwell after every motion to set (SET_DWELL), s")
+    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), metavar="DEG_S",
+                        help="gimbal rate to set (SET_RATE), deg/s")
+    parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S), metavar="S",
+                        help="dwell after every motion to set (SET_DWELL), s")
     parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
                         help="run for D of DEVICE time (90s, 10m, 1.5h, 3d; a bare number is seconds), "
                              "counted by the device's IMU sample counter (ImuSync), so it also holds for an "
@@ -43,22 +40,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=duration_arg("--timeout"), default=IDENTITY_TIMEOUT_S, metavar="D",
                         help=f"wait at most D of WALL time for the Identity frame, each CommandAck and each "
                              f"state (a bare number is seconds; default {IDENTITY_TIMEOUT_S:g} s)")
-=======
-    parser.add_argument("--rate", type=number(float, *GIMBAL_RATE_RANGE_DPS), metavar="DEG_S",
-                        help="gimbal rate to set (SET_RATE), deg/s")
-    parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S), metavar="S",
-                        help="dwell after every motion to set (SET_DWELL), s")
-    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="D",
-                        help="run for D s of DEVICE time, counted by the device's IMU sample counter "
-                             "(ImuSync), so it also holds for an emulator running faster than real time; "
-                             "default: until Ctrl-C")
-    parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
-                        help="log of every frame (.asc .blf .log .csv, .mf4 with the extra)")
-    parser.add_argument("--timeout", type=number(float, 0, 3600, low_open=True), default=IDENTITY_TIMEOUT_S,
-                        metavar="S",
-                        help=f"wait at most S s for the Identity frame, each CommandAck and each state "
-                             f"(default {IDENTITY_TIMEOUT_S})")
->>>>>>> main
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the host's DBC (default: %(default)s)")
     parser.epilog = (
         "The device's Identity is checked against the DBC's VERSION before anything moves.\n"
@@ -74,16 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-<<<<<<< HEAD
-def _check_values(args) -> None:
-    for name, value, low_ok in (("--rate", args.rate, False), ("--dwell", args.dwell, True),
-                                ("--timeout", args.timeout, False)):
-        if value is not None and not (value >= 0 if low_ok else value > 0):
-            raise UsageError(f"{name} {value:g}: must be {'>= 0' if low_ok else '> 0'}")
-
-
-=======
->>>>>>> main
 def run(args) -> int:
     db = load_user_database(args.dbc)
     sequence_id, motions = resolve_sequence(args.sequence, db)   # before anything is opened or sent

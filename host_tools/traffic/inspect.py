@@ -402,6 +402,7 @@ class TrafficStats:
 def format_report(report: InspectReport, source: str) -> list[str]:
     """The report as text lines: what ``rins-host inspect`` prints (and ``monitor`` at its end)."""
     lines = [f"{source}: {report.frames} frames over {report.span_s:.3f} s"]
+    lines.extend(report.notes())
     note = report.speed_note()
     if note:
         lines.append(note)

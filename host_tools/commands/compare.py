@@ -74,13 +74,12 @@ def run(args) -> int:
     db = load_database()
     sequences = args.sequence or ["OPT16"]
     config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
+    config = with_vehicle(config, args.vehicle)     # a bad rate or vehicle: one line, before anything runs
+    align_s = parse_window(args.align)
     for text in sequences:                  # malformed, infeasible or too short: refused before anything runs
         require_one_period(config, text.strip(), *resolve_sequence(text, db), duration_s)
     cases = [Case("SINS (fixed at A)", None, "sins")] + [
         Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
-    config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
-    config = with_vehicle(config, args.vehicle)     # a bad rate or vehicle: one line, before anything runs
-    align_s = parse_window(args.align)
     with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # earlier files kept unless all of it succeeds
         plot_in_out = args.plot is not None and Path(args.plot).parent.resolve() == args.out.resolve()
         if args.plot is not None and not plot_in_out:

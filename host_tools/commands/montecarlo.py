@@ -12,7 +12,7 @@ import numpy as np
 
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.earth import NMI_M
-from host_tools.emulation.montecarlo import MODELS, band_times_s, describe, make_spec, run_study
+from host_tools.emulation.montecarlo import MODELS, band_times_s, describe, make_spec, run_seed, run_study
 from host_tools.emulation.montecarlo_stats import BOOTSTRAP_RESAMPLES, CONFIDENCE, band_percentiles, mark_statistics, rank_rows
 from host_tools.exceptions import UsageError
 
@@ -54,8 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 Rows: the fixed IMU (FIXED) first, then each sequence. Run i draws one IMU (its constant
 errors and its noise) from a seed that is a pure function of (--seed, i), the same IMU
 in every row, so the results do not depend on the workers or the order tasks finish in,
-and `rins-fw --config FILE --seed SEED` reproduces a run's IMU (SEED: shards' runs, see
-docs/montecarlo.md). Each task generates increments with the emulator's physics (no
+and `rins-fw --config FILE --seed SEED` reproduces run i's IMU (SEED: run_seed[i] in
+DIR/results.npz). Each task generates increments with the emulator's physics (no
 bus), navigates and returns only the horizontal error at the marks (1, 8, 24, 72 h as
 far as the duration reaches, and the end), its maximum and a coarse series for the bands.
 Ranking: by the 95th percentile of the maximum, with a paired bootstrap interval.
@@ -153,8 +153,9 @@ def _write_outputs(out: Path, spec, labels, results, lines, errors_path) -> None
     with OutputSet(inputs=[errors_path]) as outputs:
         for path in paths.values():
             outputs.add(path, "--out")
+        seeds = np.array([run_seed(spec.master_seed, i) for i in range(spec.runs)], dtype=np.int64)
         np.savez(outputs.temporary(paths["results.npz"]), labels=np.array(labels), marks_h=np.array(spec.marks_h),
-                 band_time_s=times_s, **results)
+                 band_time_s=times_s, run_seed=seeds, **results)
         outputs.temporary(paths["summary.md"]).write_text("\n".join(lines) + "\n")
         bands = [band_percentiles(results["band_m"][r]) for r in range(len(labels))]
         save_figure(percentile_bands_figure(times_s / 3600.0, bands, labels,

@@ -172,6 +172,8 @@ def test_a_run_equals_a_single_nav_of_its_realisation(row, label, one_worker, li
                             cwd=REPO, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
     nav = np.load(nav_out)
+    with np.load(one_worker[0] / "results.npz") as results:
+        assert int(results["run_seed"][run]) == seed       # what rins-fw --seed takes to draw this IMU
     for (out, _), model in ((one_worker, "strapdown"), (linear, "linear")):
         shards = _shards(out)
         name = next(n for n in shards if n.startswith(f"row{row:02d}-"))

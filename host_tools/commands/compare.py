@@ -6,13 +6,22 @@ import argparse
 import json
 from pathlib import Path
 
+from host_tools.arguments import number
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
-from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
+from host_tools.emulation.cases import (
+    Case,
+    add_vehicle_and_align_arguments,
+    alignment_summary,
+    check_case_duration,
+    run_cases,
+)
 from host_tools.emulation.seam import load_emulator_config, with_vehicle
+from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
 from host_tools.nav.report import error_table_lines, table_marks_h
+from host_tools.outputs import OutputSet
 from host_tools.sequences.motions import resolve_sequence
 
 NAME = "compare"
@@ -28,9 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a built-in sequence (OPT8, OPT16, FLIP_Z) or steps 'Az+ Dz+ ...'; "
                              "repeat for several (default OPT16)")
     parser.add_argument("--fd", action="store_true", help="IMU as CAN FD frames (default classic CAN)")
-    parser.add_argument("--imu-rate", type=int, metavar="HZ",
+    parser.add_argument("--imu-rate", type=number(int, 100, 1000), metavar="HZ",
                         help="IMU output rate, 100 to 1000 Hz (default: the --errors file's, else 200)")
-    parser.add_argument("--seed", type=int, default=1, help="noise seed, the same for every run (default 1)")
+    parser.add_argument("--seed", type=number(int, 0, 2**32 - 1), default=1, help="noise seed, the same for every run (default 1)")
     parser.add_argument("--out", type=Path, default=Path("compare-out"), metavar="DIR",
                         help="logs, decoded data and the table go here (default %(default)s)")
     parser.add_argument("--plot", metavar="PNG", help="plot the errors of every run")
@@ -58,11 +67,10 @@ def _slug(index: int, text: str) -> str:
 
 
 def run(args) -> int:
-    duration_s = parse_duration_s(args.duration)
+    duration_s = check_case_duration(parse_duration_s(args.duration))
     if not Path(args.errors).is_file():
         raise UsageError(f"--errors {args.errors}: no such file")
-    if args.plot is not None and not args.plot.endswith(".png"):
-        raise UsageError(f"--plot {args.plot}: must be a .png file")
+    load_error_config(args.errors)                  # a bad file: one line, before anything runs
     db = load_database()
     sequences = args.sequence or ["OPT16"]
     for text in sequences:
@@ -72,9 +80,23 @@ def run(args) -> int:
     config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
     config = with_vehicle(config, args.vehicle)     # a bad rate or vehicle: one line, before anything runs
     align_s = parse_window(args.align)
-    results = run_cases(cases, args.out, args.errors, duration_s, fd=args.fd, seed=args.seed,
-                        imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
-                        align_method=args.align_method)
+    with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # earlier files kept unless all of it succeeds
+        plot_in_out = args.plot is not None and Path(args.plot).parent.resolve() == args.out.resolve()
+        if args.plot is not None and not plot_in_out:
+            outputs.add(args.plot, "--plot", suffixes=(".png",))
+        staging = outputs.staging_dir(args.out)
+        if plot_in_out:
+            outputs.add(args.plot, "--plot", suffixes=(".png",))
+        results = run_cases(cases, staging, args.errors, duration_s, fd=args.fd, seed=args.seed,
+                            imu_rate_hz=args.imu_rate, vehicle_path=args.vehicle, align_s=align_s,
+                            align_method=args.align_method)
+        _report(args, results, duration_s, config, outputs)
+    if args.plot:
+        print(f"plot: {args.plot}")
+    return 0
+
+
+def _report(args, results, duration_s: float, config, outputs: OutputSet) -> None:
     marks = table_marks_h(duration_s)
     rows = [{
         "run": r.case.label,
@@ -95,9 +117,7 @@ def run(args) -> int:
         from host_tools.plots import navigation_errors_figure, save_figure
         save_figure(navigation_errors_figure([r.nav for r in results],
                                              f"SINS vs RINS, {args.errors}, {format_duration(duration_s)}"),
-                    args.plot)
-        print(f"plot: {args.plot}")
-    return 0
+                    outputs.temporary(args.plot))
 
 
 def table_lines(results, rows: list[dict], marks: list[float], duration_s: float, args, moving: bool) -> list[str]:

@@ -24,9 +24,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from host_tools.contract.layouts import MessageLayout, SignalLayout
+from host_tools.contract.layouts import MessageLayout, SignalLayout, allowed_values
 
-FORMAT = 1   # of the cache file; raise it when CompiledDbc or the layouts change
+FORMAT = 2   # of the cache file; raise it when CompiledDbc or the layouts change
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,12 @@ class CompiledMessage:
     frame_id: int
     is_extended_frame: bool
     length: int
+    tables: dict[str, list[int]] = dataclasses.field(default_factory=dict)     # signal: the values it may take
+    ranges: dict[str, list[float]] = dataclasses.field(default_factory=dict)   # signal: [minimum, maximum]
+
+    def allowed(self) -> dict:
+        """The allowed values by signal, as ``contract.layouts.allowed_values`` gives them."""
+        return {**{k: frozenset(v) for k, v in self.tables.items()}, **{k: tuple(v) for k, v in self.ranges.items()}}
 
 
 @dataclass(frozen=True)
@@ -51,8 +57,14 @@ class CompiledDbc:
     @classmethod
     def from_database(cls, db) -> CompiledDbc:
         """Compile a cantools database."""
-        return cls(db.version or "", tuple(CompiledMessage(m.name, m.frame_id, bool(m.is_extended_frame), m.length)
-                                           for m in db.messages),
+        messages = []
+        for m in db.messages:
+            allowed = allowed_values(m)
+            messages.append(CompiledMessage(
+                m.name, m.frame_id, bool(m.is_extended_frame), m.length,
+                {k: sorted(v) for k, v in allowed.items() if isinstance(v, frozenset)},
+                {k: list(v) for k, v in allowed.items() if isinstance(v, tuple)}))
+        return cls(db.version or "", tuple(messages),
                    {m.frame_id: MessageLayout.from_cantools(m) for m in db.messages})
 
     def to_json(self) -> str:

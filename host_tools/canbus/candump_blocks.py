@@ -114,9 +114,12 @@ class CandumpBlocks:
         padded = np.frombuffer(buf, np.uint8, count=size + PAD)
         arr = padded[:size]
         odd = np.flatnonzero(np.subtract(arr, 0x20, dtype=np.uint8) > 0x5E)   # outside ' '..'~', newlines too
-        ends = odd[arr[odd] == _NL]
+        newline = arr[odd] == _NL
+        ends = odd[newline]
         starts = np.concatenate([[0], ends[:-1] + 1])
-        clean = np.searchsorted(odd, ends) - np.searchsorted(odd, starts) == 0
+        clean = np.ones(ends.size, bool)
+        if not newline.all():   # the line of each other odd byte: the newlines before it
+            clean[np.cumsum(newline)[~newline]] = False
         parsed, ok = _parse(arr, padded, starts, ends, clean)
         odd = np.flatnonzero(~ok & (ends > starts))
         if odd.size == 0:
@@ -156,8 +159,9 @@ def _parse(arr: np.ndarray, padded: np.ndarray, starts: np.ndarray, ends: np.nda
     spaces = np.flatnonzero(arr == _SPACE)
     if spaces.size == 0:
         return FrameBlock.empty(), np.zeros(n_lines, bool)
-    first_space = np.searchsorted(spaces, starts)
-    count = np.searchsorted(spaces, ends) - first_space
+    spaces_before_end = np.searchsorted(spaces, ends)
+    first_space = np.concatenate([[0], spaces_before_end[:-1]])   # no space sits on a newline
+    count = spaces_before_end - first_space
     first_space = np.minimum(first_space, spaces.size - 3 if spaces.size >= 3 else 0)
     p1, p2 = spaces[first_space], spaces[np.minimum(first_space + 1, spaces.size - 1)]
     p3 = np.where(count == 3, spaces[np.minimum(first_space + 2, spaces.size - 1)], ends)
@@ -201,7 +205,11 @@ def _parse(arr: np.ndarray, padded: np.ndarray, starts: np.ndarray, ends: np.nda
 
 def _pairs(chars: np.ndarray, table: np.ndarray) -> np.ndarray:
     """Rows of an even number of ASCII characters, two at a time through ``table``: (n, k/2) uint16."""
-    return table[np.ascontiguousarray(chars).view("<u2")] if chars.shape[1] else np.zeros((len(chars), 0), np.uint16)
+    if chars.shape[1] == 0:
+        return np.zeros((len(chars), 0), np.uint16)
+    if chars.strides[1] != 1:
+        chars = np.ascontiguousarray(chars)
+    return table[chars.view("<u2")]
 
 
 def _decimal(digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

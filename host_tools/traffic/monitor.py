@@ -315,8 +315,10 @@ def imu_residuals(counter: np.ndarray, dtheta_rad: np.ndarray, dvel_mps: np.ndar
     The gyros measure w_ip^p = C_n^p w_ie^n + w_bp^p on a static vehicle, with the
     gimbal rate w_bp^p = Rx(beta)^T e_z alpha_dot + e_x beta_dot (section 3) and
     C_p^n = C_b^n Rz(alpha) Rx(beta); the accelerometers f^p = C_n^p (0, 0, g) (ENU).
-    Per sample k the expected increment uses the encoder angles at the sample's end and
-    their change since sample k-1, so only samples whose predecessor is present count.
+    Per sample k the expected increment uses the encoder angles latched at the ends of its
+    interval (samples k-1 and k): their change, and their mean for the projections (the end
+    angle alone lags half a sample: 1300 ug of gravity at 30 deg/s and 200 Hz), so only
+    samples whose predecessor is present count.
     Returns None with fewer than one such sample. Samples in sample order.
     """
     keep = np.flatnonzero(np.diff(counter) % modulus == 1) + 1      # sample k with k-1 just before it
@@ -326,7 +328,7 @@ def imu_residuals(counter: np.ndarray, dtheta_rad: np.ndarray, dvel_mps: np.ndar
     alpha = np.unwrap(np.radians(outer_deg))
     beta = np.unwrap(np.radians(inner_deg))
     d_alpha, d_beta = np.diff(alpha)[keep - 1], np.diff(beta)[keep - 1]
-    a, b = alpha[keep], beta[keep]
+    a, b = (alpha[keep] + alpha[keep - 1]) / 2, (beta[keep] + beta[keep - 1]) / 2   # mid-interval angles
     gimbal = np.column_stack([d_beta, np.sin(b) * d_alpha, np.cos(b) * d_alpha])
     C_n_p = np.swapaxes(dcm_body_to_nav_deg(site.heading_deg, site.pitch_deg, site.roll_deg)
                         @ dcm_platform_to_body(a, b), -1, -2)

@@ -249,7 +249,7 @@ def render(snap: Snapshot, source: str, wall_s: float, log_over: bool = False):
         head.append("  [end of the log]", style=warn)
 
     s = snap.status
-    device = Table.grid(padding=(0, 1))
+    device = _grid(Table, 2)
     if s is None:
         device.add_row("no DeviceStatus yet")
     else:
@@ -267,7 +267,7 @@ def render(snap: Snapshot, source: str, wall_s: float, log_over: bool = False):
         device.add_row("identity", f"fw {i['FwVersionMajor']}.{i['FwVersionMinor']}.{i['FwVersionPatch']} "
                                    f"DBC {i['DbcVersionMajor']}.{i['DbcVersionMinor']}")
 
-    gimbal = Table.grid(padding=(0, 1))
+    gimbal = _grid(Table, 3)
     gimbal.add_row("", "outer", "inner")
     if snap.angles_deg is not None:
         gimbal.add_row("angle deg", f"{snap.angles_deg[0]:8.3f}", f"{snap.angles_deg[1]:8.3f}")
@@ -276,7 +276,7 @@ def render(snap: Snapshot, source: str, wall_s: float, log_over: bool = False):
         gimbal.add_row("rate deg/s", f"{g['OuterRate']:8.3f}", f"{g['InnerRate']:8.3f}")
         gimbal.add_row("turns", f"{g['OuterTurns']:8d}", f"{g['InnerTurns']:8d}")
 
-    imu = Table.grid(padding=(0, 1))
+    imu = _grid(Table, 3)
     if snap.imu is None:
         imu.add_row("no IMU samples yet")
     else:
@@ -314,6 +314,14 @@ def render(snap: Snapshot, source: str, wall_s: float, log_over: bool = False):
     if snap.unknown_ids:
         problems.append(f"   unknown-ID frames: {snap.unknown_ids}", style=warn)
     return Group(head, panels, load, table, problems, Text("Ctrl-C: stop and print the report", style="dim"))
+
+
+def _grid(table_class, columns: int):
+    """A borderless grid whose cells never wrap (a label split over two rows reads badly)."""
+    grid = table_class.grid(padding=(0, 1))
+    for _ in range(columns):
+        grid.add_column(no_wrap=True)
+    return grid
 
 
 def _hz(value: float | None) -> str:

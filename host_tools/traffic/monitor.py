@@ -10,7 +10,8 @@ snapshot into the figures of the interval:
   counter, ``DeviceClock``; equal for a real-time device), the DBC's cycle rate, and
   the CRC, length and counter errors, lost frames and gaps, new in the interval and in
   all; a cyclic message more than ``RATE_TOLERANCE`` off its DBC rate (per device
-  second) or with new errors is out of budget;
+  second; the host's own messages per second of the stream's clock, on which the host
+  sends them) or with new errors is out of budget;
 - the bus load of the interval (worst-case stuffing, ``busload.frame_time_s``) per
   second of device time, against the DBC's budget and ``BUDGET_FRACTION``;
 - the device: DeviceStatus (state, attitude, motion, step, cycle, fault bits),
@@ -68,6 +69,7 @@ class MessageRow:
     gaps: int
     new_errors: int                # CRC + length + counter errors and lost frames new in the interval
     off_rate: bool                 # cyclic and more than RATE_TOLERANCE off its DBC rate
+    checked_hz: float | None = None  # the rate compared with the DBC's (device clock; the host's: stream clock)
 
     @property
     def out_of_budget(self) -> bool:
@@ -151,6 +153,7 @@ class LiveMonitor(can.Listener):
         self._imu_frames = {self._ids[n]: deque(maxlen=MAX_WINDOW_SAMPLES) for n in imu_names}
         self._latest: dict[int, bytes] = {}
         self._latest_ids = {self._ids[n] for n in ("GimbalStatus", "Identity")}
+        self._host_ids = {m.frame_id for m in db.messages if "Host" in m.senders}   # sent on the host's clock
         self._history: deque[_Mark] = deque()   # cumulative figures at each snapshot, HISTORY_S long
 
     # ---- receiving ---------------------------------------------------------------------
@@ -232,7 +235,9 @@ class LiveMonitor(can.Listener):
                 rate = (m.frames - frames0) / (m.last_s - last0)
                 device_rate = rate / speed if speed else None
                 settled = now.stream_s - base.stream_s >= window_s * 0.999
-        off = bool(settled and dbc_hz and device_rate is not None and abs(device_rate / dbc_hz - 1.0) > RATE_TOLERANCE)
+        # the device's messages keep its clock; the host's (HostHeartbeat) keep the wall clock
+        measured = rate if m.frame_id in self._host_ids else device_rate
+        off = bool(settled and dbc_hz and measured is not None and abs(measured / dbc_hz - 1.0) > RATE_TOLERANCE)
         _, corrupt0, counter0, lost0, _ = (previous.messages.get(m.frame_id) if previous else None) or (0, 0, 0, 0, 0)
         if previous is now:
             corrupt0, counter0, lost0 = m.corrupt, m.counter_errors, m.lost
@@ -240,7 +245,7 @@ class LiveMonitor(can.Listener):
         return MessageRow(m.name, m.frame_id, m.frames, rate, device_rate, dbc_hz,
                           crc_errors=m.corrupt - m.wrong_length - m.out_of_table, length_errors=m.wrong_length,
                           counter_errors=m.counter_errors, lost=m.lost, gaps=m.gaps,
-                          new_errors=new_errors, off_rate=off)
+                          new_errors=new_errors, off_rate=off, checked_hz=measured)
 
     def _decode_latest(self, frame_id: int) -> dict | None:
         data = self._latest[frame_id]
@@ -347,7 +352,7 @@ def _problems(snap: Snapshot) -> list[str]:
         if row.new_errors:
             out.append(f"{row.name} +{row.new_errors} errors")
         if row.off_rate:
-            out.append(f"{row.name} at {row.device_rate_hz:.1f} Hz (DBC {row.dbc_hz:g})")
+            out.append(f"{row.name} at {row.checked_hz:.1f} Hz (DBC {row.dbc_hz:g})")
     if snap.load_over_budget:
         out.append(f"bus load {snap.bus_load:.1%} over budget {snap.budget_load:.1%}")
     if snap.status is not None:

@@ -76,27 +76,34 @@ def test_sped_up_runs_never_false_fault_and_a_killed_host_is_faulted_in_time(pro
     bus = can.Bus(interface="remote", channel=remote_url)
     watcher = _Watcher()
     notifier = can.Notifier(bus, [watcher], timeout=0.05)
-    outcomes, detections = [], []
+    outcomes, detections, after_kill = [], [], []
     try:
-        kill_at = {RUNS // (KILLS + 1) * (k + 1) for k in range(KILLS)}
         for i in range(RUNS):
-            run = subprocess.run([*RINS_HOST, "run", "-i", "remote", "-c", remote_url, "--sequence", "OPT8",
-                                  "--duration", RUN_DEVICE_S, "--timeout", "30s", "-o", str(tmp_path / f"run{i}.blf")],
-                                 capture_output=True, text=True, timeout=300)
-            faults = re.search(r"^faults seen: (.*)$", run.stdout, re.M)
-            outcomes.append((run.returncode, faults.group(1) if faults else run.stderr.strip()[-200:]))
-            if i in kill_at:
-                detections.append(_kill_a_host_mid_run(processes, remote_url, watcher, tmp_path / f"killed{i}.log"))
+            outcomes.append(_run(remote_url, tmp_path / f"run{i}.blf"))
+        for k in range(KILLS):
+            detections.append(_kill_a_host_mid_run(processes, remote_url, watcher, tmp_path / f"killed{k}.log"))
+            after_kill.append(_run(remote_url, tmp_path / f"after{k}.blf"))   # clears the fault itself
     finally:
         notifier.stop(timeout=2.0)
         bus.shutdown()
     false_faults = [(i, o) for i, o in enumerate(outcomes) if o != (0, "none")]
     print(f"{RUNS} runs at --speed {SPEED:g} on loaded cores: {RUNS - len(false_faults)} clean; "
-          f"killed hosts faulted after {', '.join(f'{d:.3f}' for d in detections)} s of wall silence")
+          f"killed hosts faulted after {', '.join(f'{d:.3f}' for d in detections)} s of wall silence; "
+          f"runs after a kill: {after_kill}")
     assert not false_faults, false_faults
+    assert all(o == (0, "none") for o in after_kill), after_kill
     assert len(detections) == KILLS
     for silence_s in detections:
         assert TIMEOUT_S - HEARTBEAT_PERIOD_S - 0.05 <= silence_s <= TIMEOUT_S + DETECTION_SLACK_S, detections
+
+
+def _run(url, log) -> tuple[int, str]:
+    """One `rins-host run` of RUN_DEVICE_S: (exit status, its "faults seen" or its error)."""
+    run = subprocess.run([*RINS_HOST, "run", "-i", "remote", "-c", url, "--sequence", "OPT8",
+                          "--duration", RUN_DEVICE_S, "--timeout", "30s", "-o", str(log)],
+                         capture_output=True, text=True, timeout=300)
+    faults = re.search(r"^faults seen: (.*)$", run.stdout, re.M)
+    return run.returncode, faults.group(1) if faults else run.stderr.strip()[-300:]
 
 
 def _kill_a_host_mid_run(processes, url, watcher: _Watcher, log) -> float:

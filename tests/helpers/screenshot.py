@@ -6,6 +6,7 @@ DejaVu Sans Mono that matplotlib ships (so no system font is needed).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -30,12 +31,12 @@ def render_png(capture: str, path: Path, font_size: int = 14) -> Path:
     """Draw the captured screen (one line per row) into ``path``; returns it."""
     font = ImageFont.truetype(str(FONTS / "DejaVuSansMono.ttf"), font_size)
     bold = ImageFont.truetype(str(FONTS / "DejaVuSansMono-Bold.ttf"), font_size)
-    cell_w = round(font.getlength("M"))
+    cell_w = font.getlength("M")                 # a monospaced advance, in (fractional) pixels
     cell_h = round(font_size * 1.3)
     lines = capture.rstrip("\n").split("\n")
     texts = [Text.from_ansi(line) for line in lines]
     width = max((len(t.plain) for t in texts), default=1) or 1
-    image = Image.new("RGB", (cell_w * width + 16, cell_h * len(lines) + 16), BACKGROUND)
+    image = Image.new("RGB", (math.ceil(cell_w * width) + 16, cell_h * len(lines) + 16), BACKGROUND)
     draw = ImageDraw.Draw(image)
     for row, text in enumerate(texts):
         y = 8 + row * cell_h

@@ -108,38 +108,40 @@ def test_monitor_in_a_terminal_shows_a_running_device_then_the_report(device, pr
                         str(tmp_path / "run.log")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_line(runner, "running OPT8", timeout_s=60)
     session = f"rins-monitor-{os.getpid()}"
+    tmux = ["tmux", "-L", session]          # a tmux server of its own: its window takes the size asked
     command = " ".join([*RINS_HOST, "monitor", "-i", "remote", "-c", url, "--window", "2s"])
-    env = f"PYTHONPATH={os.environ.get('PYTHONPATH', '')} "
-    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "150", "-y", "45", env + command], check=True)
-    subprocess.run(["tmux", "set-option", "-t", session, "remain-on-exit", "on"], check=True)
+    env = f"PYTHONPATH={os.environ.get('PYTHONPATH', '')} COLUMNS=150 LINES=45 "   # pytest's own COLUMNS must not leak in
+    subprocess.run([*tmux, "new-session", "-d", "-s", session, "-x", "150", "-y", "45", env + command], check=True)
+    subprocess.run([*tmux, "set-option", "-t", session, "remain-on-exit", "on"], check=True)
     try:
         screen = ""
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             time.sleep(1.0)
-            screen = _capture(session)
+            screen = _capture(tmux, session)
             if "RUNNING" in screen and "ImuClassicGimbal" in screen and "gyro deg/h" in screen:
                 break
-        assert "rins-host monitor" in screen and "RUNNING" in screen, screen
+        assert "rins-host monitor" in screen and "RUNNING" in screen, f"the screen:\n{screen}"
         for field in ("attitude", "motion", "step", "angle deg", "rate deg/s", "turns", "bus load",
                       "dev_hz", "dbc_hz", "crc", "lost", "gaps", "gyro deg/h", "accel ug"):
-            assert field in screen, (field, screen)
-        png = render_png(_capture(session, colours=True), tmp_path / "monitor.png")
+            assert field in screen, f"{field!r} not on the screen:\n{screen}"
+        time.sleep(3.0)                       # a few refreshes more: the rates settle for the picture
+        png = render_png(_capture(tmux, session, colours=True), tmp_path / "monitor.png")
         if os.environ.get("RINS_UPDATE_SCREENSHOTS"):
             shutil.copy(png, SCREENSHOT)
-        subprocess.run(["tmux", "send-keys", "-t", session, "C-c"], check=True)
+        subprocess.run([*tmux, "send-keys", "-t", session, "C-c"], check=True)
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and "faults seen:" not in (screen := _capture(session, history=True)):
+        while time.monotonic() < deadline and "faults seen:" not in (screen := _capture(tmux, session, history=True)):
             time.sleep(0.5)
         assert "state timeline:" in screen and "faults seen:" in screen, screen
     finally:
-        subprocess.run(["tmux", "kill-session", "-t", session], check=False, capture_output=True)
+        subprocess.run([*tmux, "kill-server"], check=False, capture_output=True)
         runner.send_signal(signal.SIGINT)
         runner.communicate(timeout=60)
 
 
-def _capture(session: str, colours: bool = False, history: bool = False) -> str:
-    argv = ["tmux", "capture-pane", "-p", "-t", session] + (["-e"] if colours else []) + (["-S", "-200"] if history else [])
+def _capture(tmux: list[str], session: str, colours: bool = False, history: bool = False) -> str:
+    argv = [*tmux, "capture-pane", "-p", "-t", session] + (["-e"] if colours else []) + (["-S", "-200"] if history else [])
     return subprocess.run(argv, capture_output=True, text=True, check=True).stdout
 
 

@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass, replace
-
-import can
+from typing import TYPE_CHECKING
 
 from host_tools.contract.e2e import crc_ok
 from host_tools.contract.layouts import allowed_values, within_tables
+
+if TYPE_CHECKING:   # annotations only: decode imports this module, and python-can costs its start-up
+    import can
 
 #: The DeviceStatus fault bits, in DBC order.
 FAULT_SIGNALS = ("FaultWatchdog", "FaultTravelLimit", "FaultImuSaturation", "FaultTxFailure", "FaultBusOff")

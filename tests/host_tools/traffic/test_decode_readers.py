@@ -3,6 +3,7 @@ python-can's readers: on synthetic logs with faults, cut logs, logs converted by
 `python -m can.logconvert`, emulator recordings; and `decode --follow` on a log still
 being written gives what a decode of the finished log gives."""
 
+import os
 import subprocess
 import sys
 import threading
@@ -150,3 +151,28 @@ def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
     for key in final:
         if key != "source_log":
             np.testing.assert_array_equal(live[key], final[key], err_msg=key)
+
+
+_PROBE = """
+import sys
+from host_tools.cli import main
+status = main(sys.argv[1:])
+print(status, ' '.join(m for m in ('can', 'cantools', 'numpy', 'numba', 'asammdf', 'pandas') if m in sys.modules))
+"""
+
+
+def test_decode_imports_only_what_it_uses(tmp_path):
+    """`decode --help` imports none of python-can, cantools, numpy; a decode of a .blf with a
+    DBC compiled before imports numpy and none of python-can, cantools, numba, asammdf,
+    pandas (start-up; the figures are in bench/bench_decode.py)."""
+    log = _write(tmp_path / "run.blf", list(imu_stream(50, "classic")))
+    env = dict(os.environ, RINS_CACHE_DIR=str(tmp_path / "cache"))
+
+    def probe(*argv):
+        out = subprocess.run([sys.executable, "-c", _PROBE, *argv], capture_output=True, text=True, env=env,
+                             timeout=120, check=True).stdout.splitlines()[-1].split()
+        return out[0], set(out[1:])
+
+    assert probe("decode", "--help") == ("0", set())
+    assert probe("decode", str(log), "-o", str(tmp_path / "a.npz"))[0] == "0"   # compiles the DBC
+    assert probe("decode", str(log), "-o", str(tmp_path / "b.npz")) == ("0", {"numpy"})

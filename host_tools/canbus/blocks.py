@@ -8,7 +8,8 @@ the log stops early (a cut last line or container; any error of python-can's rea
 
 - ``.blf``: :class:`~host_tools.canbus.blf_blocks.BlfBlocks`;
 - ``.log``: :class:`~host_tools.canbus.candump_blocks.CandumpBlocks`;
-- ``.asc``, ``.csv``, ``.mf4``: python-can's ``LogReader`` through
+- ``.asc``, ``.csv``, ``.mf4``, ``.trc``, ``.db``, gzipped text, and a rotated set of
+  any format (``logs.log_set``): python-can's ``LogReader`` through
   :func:`host_tools.canbus.logs.read_log`, ``MESSAGE_BLOCK`` messages to a block
   (imported only then: ``import can`` pulls asammdf and pandas when the mf4 extra is
   installed). These stop at the first unreadable record, as python-can does.
@@ -25,7 +26,7 @@ from pathlib import Path
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.formats import check_content, log_suffix
+from host_tools.canbus.formats import check_content, read_suffix
 from host_tools.canbus.frames import Damage, FrameBlock, LogReadError
 from host_tools.exceptions import UsageError
 
@@ -66,12 +67,21 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
     UsageError for an unsupported suffix or a missing file.
     """
     path = Path(path)
-    suffix = log_suffix(path)
+    suffix = read_suffix(path)
     if not path.is_file():
         raise UsageError(f"{path}: no such log file")
     check_content(path, suffix)              # another format under this suffix: one line, not a parse
-    if python_can or suffix not in VECTORISED:
+    if python_can or suffix not in VECTORISED or _rotated(path):
         if follow is not None:
-            raise UsageError(f"{path}: --follow reads .blf and .log logs only")
+            raise UsageError(f"{path}: --follow reads .blf and .log logs only, not a rotated set")
         return MessageBlocks(path)
     return VECTORISED[suffix](path, follow=follow)
+
+
+def _rotated(path: Path) -> bool:
+    """True when ``path`` is the base of a set rotated by ``record --rotate``: python-can's
+    reader (``read_log``) reads the set as one stream; the vectorised readers read one file."""
+    from host_tools.canbus.logs import log_set
+
+    return len(log_set(path)) > 1
+

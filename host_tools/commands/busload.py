@@ -8,7 +8,7 @@ from host_tools.arguments import number
 from host_tools.canbus.buses import BITRATE_RANGE_BPS, DATA_BITRATE_RANGE_BPS
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.exceptions import UsageError
-from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, total_load
+from host_tools.traffic.busload import BUDGET_FRACTION, DEFAULT_BITRATE, DEFAULT_DATA_BITRATE, bus_budget, total_load
 
 NAME = "busload"
 HELP = "bus-load budget of the DBC's cyclic messages at a bit rate (worst-case bit stuffing); exit 1 over half the bus"
@@ -19,10 +19,10 @@ IMU_RATE_RANGE_HZ = (100, 1000)  # the ImuSync.ImuRate signal's range
 def add_arguments(parser) -> None:
     parser.add_argument("dbc", nargs="?", default=str(DEFAULT_DBC_PATH), metavar="DBC",
                         help="the DBC (default: the project's dbc/rins_gimbal.dbc)")
-    parser.add_argument("--bitrate", type=number(float, *BITRATE_RANGE_BPS), default=1_000_000, metavar="B",
-                        help="nominal bit rate, bit/s (default 1000000)")
-    parser.add_argument("--data-bitrate", type=number(float, *DATA_BITRATE_RANGE_BPS), default=2_000_000, metavar="B",
-                        help="CAN FD data-phase bit rate, bit/s (default 2000000; used with --fd)")
+    parser.add_argument("--bitrate", type=number(float, *BITRATE_RANGE_BPS), default=DEFAULT_BITRATE, metavar="B",
+                        help=f"nominal bit rate, bit/s (default {DEFAULT_BITRATE}, as inspect and monitor)")
+    parser.add_argument("--data-bitrate", type=number(float, *DATA_BITRATE_RANGE_BPS), default=DEFAULT_DATA_BITRATE,
+                        metavar="B", help=f"CAN FD data-phase bit rate, bit/s (default {DEFAULT_DATA_BITRATE}; used with --fd)")
     parser.add_argument("--imu-rate", type=number(float, *IMU_RATE_RANGE_HZ), default=None, metavar="HZ",
                         help="IMU output rate, 100 to 1000 Hz (default: the IMU messages' cycle time, 200 Hz)")
     parser.add_argument("--fd", action="store_true",

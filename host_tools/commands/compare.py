@@ -16,7 +16,7 @@ from host_tools.emulation.cases import (
     check_case_duration,
     run_cases,
 )
-from host_tools.emulation.seam import load_emulator_config, with_vehicle
+from host_tools.emulation.seam import load_emulator_config, require_one_period, with_vehicle
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
@@ -73,13 +73,13 @@ def run(args) -> int:
     load_error_config(args.errors)                  # a bad file: one line, before anything runs
     db = load_database()
     sequences = args.sequence or ["OPT16"]
-    for text in sequences:
-        resolve_sequence(text, db)          # malformed or infeasible: refused before anything runs
-    cases = [Case("SINS (fixed at A)", None, "sins")] + [
-        Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
     config = load_emulator_config(args.errors, **({} if args.imu_rate is None else {"rate_hz": args.imu_rate}))
     config = with_vehicle(config, args.vehicle)     # a bad rate or vehicle: one line, before anything runs
     align_s = parse_window(args.align)
+    for text in sequences:                  # malformed, infeasible or too short: refused before anything runs
+        require_one_period(config, text.strip(), *resolve_sequence(text, db), duration_s)
+    cases = [Case("SINS (fixed at A)", None, "sins")] + [
+        Case(f"RINS {text.strip()}", text, _slug(i, text)) for i, text in enumerate(sequences, 1)]
     with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # earlier files kept unless all of it succeeds
         plot_in_out = args.plot is not None and Path(args.plot).parent.resolve() == args.out.resolve()
         if args.plot is not None and not plot_in_out:

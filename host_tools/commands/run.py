@@ -11,6 +11,7 @@ from host_tools.canbus.logs import LogRecorder, log_suffix
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.device.link import IDENTITY_TIMEOUT_S, DeviceLink
 from host_tools.device.session import DeviceSession
+from host_tools.durations import duration_arg
 from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS
 from host_tools.exceptions import CommandError
 from host_tools.outputs import OutputSet
@@ -30,16 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="gimbal rate to set (SET_RATE), deg/s")
     parser.add_argument("--dwell", type=number(float, *DWELL_RANGE_S), metavar="S",
                         help="dwell after every motion to set (SET_DWELL), s")
-    parser.add_argument("--duration", type=number(float, 0, low_open=True), metavar="D",
-                        help="run for D s of DEVICE time, counted by the device's IMU sample counter "
-                             "(ImuSync), so it also holds for an emulator running faster than real time; "
-                             "default: until Ctrl-C")
+    parser.add_argument("--duration", type=duration_arg("--duration"), metavar="D",
+                        help="run for D of DEVICE time (90s, 10m, 1.5h, 3d; a bare number is seconds), "
+                             "counted by the device's IMU sample counter (ImuSync), so it also holds for an "
+                             "emulator running faster than real time; default: until Ctrl-C")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="LOG",
                         help="log of every frame (.asc .blf .log .csv, .mf4 with the extra)")
-    parser.add_argument("--timeout", type=number(float, 0, 3600, low_open=True), default=IDENTITY_TIMEOUT_S,
-                        metavar="S",
-                        help=f"wait at most S s for the Identity frame, each CommandAck and each state "
-                             f"(default {IDENTITY_TIMEOUT_S})")
+    parser.add_argument("--timeout", type=duration_arg("--timeout"), default=IDENTITY_TIMEOUT_S, metavar="D",
+                        help=f"wait at most D of WALL time for the Identity frame, each CommandAck and each "
+                             f"state (a bare number is seconds; default {IDENTITY_TIMEOUT_S:g} s)")
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the host's DBC (default: %(default)s)")
     parser.epilog = (
         "The device's Identity is checked against the DBC's VERSION before anything moves.\n"
@@ -157,7 +157,9 @@ def _print_summary(session: DeviceSession, stats: TrafficStats, recorder: LogRec
         print(f"sends retried after a bus error: {session.link.send_retries}")
     if session.link.heartbeat_error:
         print(f"note: heartbeats were lost: {session.link.heartbeat_error}")
-    print(f"faults seen: {', '.join(timeline.faults_seen()) or 'none'}")
+    print(f"faults seen: {', '.join(session.faults_raised()) or 'none'}")
+    if session.faults_before():
+        print(f"faults before this run (cleared at its start, not counted): {', '.join(session.faults_before())}")
     final = timeline.state or "unknown"
     print(f"device state at the end: {final}")
 

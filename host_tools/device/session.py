@@ -71,6 +71,7 @@ class DeviceSession:
         self._start_ack: Ack | None = None
         self.interrupted = False
         self.faults: list[str] = []
+        self.fault_mark = 0          # timeline.faults before the device was brought to IDLE (not counted)
         self.start_device_s: float | None = None
         self.end_device_s: float | None = None
         self.start_wall_s = self.end_wall_s = time.monotonic()
@@ -101,6 +102,7 @@ class DeviceSession:
             self.notes.append("the device was RUNNING at the start: sent STOP")
             ack = link.host_command("STOP")
         link.wait_state(("IDLE",), self.stop_timeout_s(), after=ack)
+        self.fault_mark = len(link.timeline.faults)   # what the device had before is not this session's
 
     def upload(self, motion_codes: Sequence[int], start_attitude: str) -> None:
         """Upload a sequence (each frame acknowledged; a rejection names the step)."""
@@ -193,15 +195,28 @@ class DeviceSession:
     def count_faults(self) -> list[str]:
         """Decide which faults count against the session and keep them in :attr:`faults`.
 
-        Today: every fault bit the device's timeline saw rise ("FAULT" when the State is
-        FAULT with no bit set); the first faults counted are kept.
+        The fault bits that rose after :meth:`prepare` brought the device to IDLE ("FAULT"
+        when the State is FAULT with no bit set): a fault the device had before, which the
+        session cleared itself (CLEAR_FAULT), does not count. The first faults counted are kept.
         """
         if not self.faults:
-            seen = self.link.timeline.faults_seen()
+            seen = self.faults_raised()
             if not seen and self.link.timeline.state == "FAULT":
                 seen = ["FAULT"]
             self.faults = seen
         return self.faults
+
+    def faults_raised(self) -> list[str]:
+        """Names of the fault bits that rose after the device was brought to IDLE, in order."""
+        names: list[str] = []
+        for event in self.link.timeline.faults[self.fault_mark:]:
+            if event.active and event.fault not in names:
+                names.append(event.fault)
+        return names
+
+    def faults_before(self) -> list[str]:
+        """Names of the fault bits the device showed before the session brought it to IDLE."""
+        return sorted({e.fault for e in self.link.timeline.faults[:self.fault_mark] if e.active})
 
     def stop_timeout_s(self) -> float:
         """One motion's time at the slowest rate known, plus ``timeout_s``, s."""

@@ -9,7 +9,7 @@ the log stops early (a cut last line or container; any error of python-can's rea
 - ``.blf``: :class:`~host_tools.canbus.blf_blocks.BlfBlocks`;
 - ``.log``: :class:`~host_tools.canbus.candump_blocks.CandumpBlocks`;
 - ``.asc``, ``.csv``, ``.mf4``, ``.trc``, ``.db``, gzipped text, and a rotated set of
-  any format (``logs.log_set``): python-can's ``LogReader`` through
+  any format (``formats.log_set``): python-can's ``LogReader`` through
   :func:`host_tools.canbus.logs.read_log`, ``MESSAGE_BLOCK`` messages to a block
   (imported only then: ``import can`` pulls asammdf and pandas when the mf4 extra is
   installed). These stop at the first unreadable record, as python-can does.
@@ -26,7 +26,7 @@ from pathlib import Path
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.formats import check_content, read_suffix
+from host_tools.canbus.formats import check_content, log_set, read_suffix
 from host_tools.canbus.frames import Damage, FrameBlock, LogReadError
 from host_tools.exceptions import UsageError
 
@@ -81,7 +81,5 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
 def _rotated(path: Path) -> bool:
     """True when ``path`` is the base of a set rotated by ``record --rotate``: python-can's
     reader (``read_log``) reads the set as one stream; the vectorised readers read one file."""
-    from host_tools.canbus.logs import log_set
-
     return len(log_set(path)) > 1
 

@@ -64,27 +64,13 @@ from host_tools.canbus.formats import (
     ROTATING_SUFFIXES,
     TEXT_SUFFIXES,
     check_content,
+    log_set,
     log_suffix,
     read_suffix,
 )
 from host_tools.canbus.frames import LogReadError
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
-
-_ROTATED = re.compile(r"_\d{4}-\d{2}-\d{2}T\d{6}_#(\d+)$")
-
-
-def log_set(path: str | Path) -> list[Path]:
-    """The files of the log ``path`` in order: its rotated parts (``STEM_<date>T<time>_#NNN.SUFFIX``,
-    by NNN) and then ``path`` itself; just ``[path]`` when it was never rotated."""
-    path = Path(path)
-    suffix = "".join(path.suffixes[-1:])
-    parts = []
-    for candidate in path.parent.glob(f"{path.name[: len(path.name) - len(suffix)]}_*{suffix}"):
-        match = _ROTATED.search(candidate.name[: len(candidate.name) - len(suffix)])
-        if match and candidate.name[: match.start()] == path.name[: len(path.name) - len(suffix)]:
-            parts.append((int(match.group(1)), candidate))
-    return [p for _, p in sorted(parts)] + [path]
 
 
 def parse_rotation(text: str) -> tuple[str, float]:

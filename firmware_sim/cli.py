@@ -169,9 +169,23 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
               + (f", {len(statistical.distributions)} error keys drawn from their distributions"
                  if statistical.distributions else "") + "; SIGINT/SIGTERM stops",
               file=sys.stderr, flush=True)
-        node.run(stop)
+        try:
+            node.run(stop)
+        except (can.CanError, OSError, EOFError, ConnectionError) as exc:
+            failure = exc       # the bus (or a python-can-remote server) went away under the node
+        except Exception as exc:  # noqa: BLE001 - a bus library's own error type (can_remote's WebsocketClosed)
+            if not type(exc).__module__.startswith(("can", "can_remote")):
+                raise
+            failure = exc
+        else:
+            failure = None
     finally:
-        bus.shutdown()
+        _shutdown_quietly(bus)
+    if failure is not None:
+        text = str(failure).splitlines()[0] if str(failure) else ""
+        print(f"rins-fw: error: the bus failed ({type(failure).__name__}{': ' + text if text else ''}); "
+              f"stopped at sim time {node.stats.sim_time_s:.3f} s", file=sys.stderr)
+        return 1
     print(f"rins-fw: stopped at sim time {node.stats.sim_time_s:.3f} s", file=sys.stderr)
     if node.truth is not None:
         try:
@@ -181,6 +195,19 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
             return 1
         print(f"rins-fw: wrote the truth to {args.truth_out}", file=sys.stderr)
     return 0
+
+
+def _shutdown_quietly(bus: can.BusABC) -> None:
+    """Shut the bus down; a bus already gone (its server closed the connection) has nothing to close."""
+    try:
+        bus.shutdown()
+        return
+    except (can.CanError, OSError, EOFError, ConnectionError):
+        pass
+    except Exception as exc:  # noqa: BLE001 - a bus library's own error type, as above
+        if not type(exc).__module__.startswith(("can", "can_remote")):
+            raise
+    can.BusABC.shutdown(bus)   # marks it shut down, so its __del__ does not try (and fail) again
 
 
 def check_truth_out(path: str, interval_s: float, rate_hz: int) -> None:

@@ -26,6 +26,7 @@ from host_tools.exceptions import CommandError
 
 MOTION_DEG = 180.0          # every motion turns one gimbal by 180 degrees
 SLOWEST_RATE_DPS = 1.0      # assumed for the stop timeout when the device never reported its rate
+                            # (the firmware's lowest rate, MIN_RATE_DPS: a motion takes at most 180 s)
 STATES = ("IDLE", "RUNNING", "STOPPING", "HOMING", "FAULT")   # every State but BOOT
 WATCH_POLL_S = 0.02         # how often watch looks at the device's clock and state, s of wall time
 
@@ -181,7 +182,10 @@ class DeviceSession:
                 link.wait_state(STATES, self.timeout_s, after=self._start_ack)
             if link.timeline.state not in ("IDLE", "FAULT"):
                 ack = link.host_command("STOP")
-                link.wait_state(("IDLE",), self.stop_timeout_s(), after=ack)
+                wait_s = self.stop_timeout_s()
+                self.say(f"STOP accepted: waiting up to {wait_s:.0f} s for the motion in progress to end "
+                         "(a motion is never cut short)")
+                link.wait_state(("IDLE",), wait_s, after=ack)
         except KeyboardInterrupt:
             self.interrupted = True
             self.notes.append("interrupted again while stopping: the device may still be moving")

@@ -373,9 +373,12 @@ class TrafficStats:
         return {index: bool(ok) for index, ok in zip(indices, intact)}
 
     def _bus_time_s(self, msg: can.Message) -> float:
-        key = (len(msg.data), msg.is_fd, msg.is_extended_id, msg.bitrate_switch)
+        # a frame of more than 8 bytes is CAN FD even when the log lost the flag (python-can's
+        # CSV does), and one over 64 bytes (a damaged record) is counted as the longest FD frame
+        is_fd = msg.is_fd or len(msg.data) > 8
+        key = (min(len(msg.data), 64), is_fd, msg.is_extended_id, msg.bitrate_switch)
         if key not in self._frame_time_s:
-            self._frame_time_s[key] = frame_time_s(len(msg.data), msg.is_fd, self.bitrate, self.data_bitrate,
+            self._frame_time_s[key] = frame_time_s(key[0], is_fd, self.bitrate, self.data_bitrate,
                                                    extended_id=msg.is_extended_id,
                                                    bitrate_switch=msg.bitrate_switch)
         return self._frame_time_s[key]

@@ -409,3 +409,53 @@ def test_nav_of_a_partial_decode_says_so(bases, tmp_path):
     result = run_host(["nav", partial, "-o", tmp_path / "n.npz"])
     assert_promise(result, (0,))
     assert "stopped early" in result.out, result.out
+
+
+@pytest.mark.slow
+def test_rins_fw_whose_remote_server_goes_away_says_one_line(tmp_path):
+    """rins-fw on a python-can-remote bus whose server is killed: one line, exit 1 (it printed
+    four chained tracebacks)."""
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
+                               "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    firmware = None
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        err = tmp_path / "fw.err"
+        with open(err, "w") as sink:
+            firmware = subprocess.Popen([sys.executable, "-m", "firmware_sim.cli", "--interface", "remote",
+                                         "--channel", f"ws://127.0.0.1:{port}/"], stdout=subprocess.DEVNULL,
+                                        stderr=sink)
+            deadline = time.monotonic() + 30
+            while "SIGINT/SIGTERM stops" not in err.read_text() and time.monotonic() < deadline:
+                time.sleep(0.2)
+            server.kill()
+            server.wait(10)
+            status = firmware.wait(30)
+        text = err.read_text()
+        assert status == 1 and "Traceback" not in text and "Exception ignored" not in text, text
+        assert text.strip().splitlines()[-1].startswith("rins-fw: error: the bus failed"), text
+    finally:
+        for proc in (firmware, server):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+
+
+def test_inspect_of_an_fd_log_in_csv(bases):
+    """python-can's CSV keeps no FD flag: a 48-byte frame read back is 'classic' (found by the
+    large corpus: inspect raised in the bus-load sum)."""
+    assert_promise(run_host(["inspect", bases["fd.csv"]]), (0,))

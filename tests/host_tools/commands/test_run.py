@@ -57,6 +57,7 @@ def test_run_uploads_steps_and_the_device_performs_them(emulator, tmp_path, caps
     assert _run(channel, "--sequence", "Az+, Dx+ Cz+ Bx+", *FAST, "--duration", "9", log=log) == 0
     out = capsys.readouterr().out
     assert "uploaded 4 steps: Az+ Dx+ Cz+ Bx+" in out
+    assert re.search(r"STOP accepted: waiting up to \d+ s for the motion in progress to end", out)   # issue 16
     assert re.findall(r"^\s+\d+ (\S+)\s+[\d.]+", out, re.M)[:4] == ["Az+", "Dx+", "Cz+", "Bx+"]
     steps = _frames(log, "SeqUploadStep")           # the counter-sync frame (index 255), then the 4 steps
     assert [(m.data[2], m.data[3]) for m in steps] == [(255, 255), (0, 0), (1, 14), (2, 8), (3, 6)]

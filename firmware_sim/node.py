@@ -210,6 +210,10 @@ class FirmwareNode:
         self._run_stop = stop_event
         self.clock.start(self.controller.now_s)
         while not stop_event.is_set():
+            # the watchdog's wall clock: when the node last read the bus. Heartbeats read now are
+            # stamped now, and silence is never judged past what the node has read (a node that
+            # stalls itself, on a loaded machine, does not blame the host for it)
+            self.controller.set_wall_time(time.perf_counter())
             self._receive()
             ticks = self.clock.ticks_due(self.controller.now_s, self._tick_s, MAX_CATCH_UP_TICKS)
             frames, t_end_s = self._plan_tick(ticks * self.samples_per_tick)

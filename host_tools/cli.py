@@ -20,7 +20,9 @@ import argparse
 import importlib
 import os
 import pkgutil
+import signal
 import sys
+from importlib import metadata
 
 from host_tools import commands
 from host_tools.arguments import OneLineParser
@@ -36,12 +38,20 @@ def _command_modules(only: str | None = None):
         yield importlib.import_module(f"{commands.__name__}.{name}")
 
 
+def _version() -> str:
+    try:
+        return metadata.version("rins-gimbal-can")
+    except metadata.PackageNotFoundError:     # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser of every subcommand, or of ``command`` alone when it names one."""
     parser = OneLineParser(
         prog="rins-host",
         description="Bench host tools for a dual-axis RINS gimbal controller on CAN.",
     )
+    parser.add_argument("--version", action="version", version=f"rins-host {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules(command):
         p = sub.add_parser(
@@ -73,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rins-host {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _closed_pipe()
     except Exception as exc:  # noqa: BLE001 - the last resort of the promise: one line, never a traceback
         if os.environ.get("RINS_TRACEBACK"):
             raise
@@ -80,6 +92,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rins-host {args.command}: internal error ({where}); please report it "
               "(RINS_TRACEBACK=1 shows where)", file=sys.stderr)
         return 1
+
+
+def _closed_pipe() -> int:
+    """The reader of stdout went away (``rins-host inspect LOG | head``): end quietly, 128 + SIGPIPE.
+
+    stdout is pointed at /dev/null so that the interpreter's final flush does not fail again.
+    """
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":

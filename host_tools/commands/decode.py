@@ -9,7 +9,7 @@ from contextlib import contextmanager
 
 from host_tools.arguments import number
 from host_tools.canbus.follow import DEFAULT_IDLE_S
-from host_tools.canbus.formats import SUPPORTED_SUFFIXES
+from host_tools.canbus.formats import READ_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH
 
 NAME = "decode"
@@ -17,7 +17,9 @@ HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arra
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("log", metavar="LOG", help=f"the log ({', '.join(SUPPORTED_SUFFIXES)})")
+    parser.add_argument("log", metavar="LOG",
+                        help=f"the log (python-can reads {', '.join(READ_SUFFIXES)}); a set rotated by "
+                             "record --rotate is read as one stream when given its base name")
     parser.add_argument("-o", "--output", required=True, metavar="OUT",
                         help="OUT.npz (one file), or OUT.csv (OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv, "
                              "OUT.summary.csv)")

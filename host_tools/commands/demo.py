@@ -22,7 +22,7 @@ from host_tools.commands.validate import executed_verdict
 from host_tools.contract.dbc import load_database
 from host_tools.durations import format_duration, parse_duration_s
 from host_tools.emulation.cases import Case, add_vehicle_and_align_arguments, alignment_summary, run_cases
-from host_tools.emulation.seam import load_emulator_config, with_vehicle
+from host_tools.emulation.seam import load_emulator_config, require_one_period, with_vehicle
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import UsageError
 from host_tools.nav.align import parse_window
@@ -76,7 +76,8 @@ def run(args) -> int:
     config = with_vehicle(load_emulator_config(args.errors, rate_hz=args.imu_rate), args.vehicle)
     load_error_config(args.errors)
     align_s = parse_window(args.align)
-    resolve_sequence(args.sequence, load_database())      # refused before anything runs
+    sequence_id, motions = resolve_sequence(args.sequence, load_database())   # refused before anything runs
+    require_one_period(config, args.sequence, sequence_id, motions, duration_s)
     with OutputSet(inputs=[args.errors, args.vehicle]) as outputs:   # DIR's earlier files stay unless all succeeds
         staging = outputs.staging_dir(args.out)
         started = time.monotonic()

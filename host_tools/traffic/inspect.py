@@ -40,15 +40,20 @@ import numpy as np
 from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
 from host_tools.contract.layouts import allowed_values, within_tables
 from host_tools.device.observer import DeviceObserver
-from host_tools.traffic.busload import BUDGET_FRACTION, bus_budget, frame_time_s, total_load
+from host_tools.traffic.busload import (
+    BUDGET_FRACTION,
+    DEFAULT_BITRATE,
+    DEFAULT_DATA_BITRATE,
+    bus_budget,
+    frame_time_s,
+    total_load,
+)
 
 CHUNK_FRAMES = 8192
 _PERIOD_EDGES_S = np.logspace(-6, 2, 8 * 1000 + 1)   # 1 us .. 100 s, 1000 bins per decade
 _PERIOD_CENTRES_S = np.sqrt(_PERIOD_EDGES_S[:-1] * _PERIOD_EDGES_S[1:])
 CLOCK_STEP_BACK_S = 1.0      # a stream step back this large is the clock going back, not reordering
 SPEED_NOTE_TOLERANCE = 0.05   # |device time / wall time - 1| beyond which the report warns
-DEFAULT_BITRATE = 500_000       # bit/s, nominal (arbitration) rate assumed for the bus load
-DEFAULT_DATA_BITRATE = 2_000_000  # bit/s, CAN FD data phase
 
 
 @dataclass
@@ -63,6 +68,7 @@ class MessageStats:
     frames: int = 0
     bus_time_s: float = 0.0      # worst-case bus time of its frames
     corrupt: int = 0
+    wrong_length: int = 0        # of the corrupt frames, those of the wrong length (the rest failed the CRC)
     out_of_table: int = 0        # of the corrupt: CRC good, a value outside the DBC's value tables or range
     backward_steps: int = 0      # periods < 0 (the clock stepped back), left out of the rates and jitter
     largest_step_back_s: float = 0.0
@@ -369,6 +375,7 @@ class TrafficStats:
                     stats.out_of_table += 1
                 counters[i] = raw["Counter"]
         stats.corrupt += int(n - intact.sum())
+        stats.wrong_length += int(n - right_length.sum())
         stats.add_counters(counters, intact)
         return {index: bool(ok) for index, ok in zip(indices, intact)}
 
@@ -393,3 +400,21 @@ class TrafficStats:
             bitrate=self.bitrate, data_bitrate=self.data_bitrate, db=self.db,
             forward_span_s=self._forward_span_s,
         )
+
+
+def format_report(report: InspectReport, source: str) -> list[str]:
+    """The report as text lines: what ``rins-host inspect`` prints (and ``monitor`` at its end)."""
+    lines = [f"{source}: {report.frames} frames over {report.span_s:.3f} s"]
+    lines.extend(report.notes())
+    note = report.speed_note()
+    if note:
+        lines.append(note)
+    lines.extend(report.format_table())
+    lines.append(report.format_unknown())
+    lines.extend(report.format_load())
+    if report.error_frames or report.remote_frames:
+        lines.append(f"error frames: {report.error_frames}, remote frames: {report.remote_frames}")
+    lines.append("state timeline:")
+    lines.extend(f"  {line}" for line in report.observer.timeline.format_lines())
+    lines.append(f"faults seen: {', '.join(report.observer.timeline.faults_seen()) or 'none'}")
+    return lines

@@ -26,6 +26,17 @@ from pathlib import Path
 from host_tools.exceptions import CommandError, UsageError
 
 
+def _file_mode(final: Path) -> int:
+    """The permissions the output gets: those of the file it replaces, else what a plain
+    ``open(path, "w")`` would give under the process's umask (``mkstemp`` makes 0600)."""
+    try:
+        return final.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 class OutputSet:
     """The outputs of one command run (see the module docstring).
 
@@ -65,6 +76,7 @@ class OutputSet:
         except OSError as exc:
             raise UsageError(f"{flag} {final}: cannot write in {folder}: {exc.strerror or exc}") from None
         os.close(fd)
+        os.chmod(name, _file_mode(final))
         self._temporary[final] = Path(name)
         return final
 

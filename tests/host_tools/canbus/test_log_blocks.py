@@ -146,8 +146,8 @@ def _python_can_per_line(text: bytes) -> tuple[FrameBlock, int]:
     """python-can's CanutilsLogReader on each line alone: (the frames, the lines it rejects)."""
     out, rejected = [], 0
     for line in text.split(b"\n")[:-1]:
-        try:
-            out.extend(can.CanutilsLogReader(io.StringIO(line.decode("utf-8") + "\n", newline=None)))
+        try:   # a line is kept or skipped whole (a stray CR splits it in two for python-can's text mode)
+            out.extend(list(can.CanutilsLogReader(io.StringIO(line.decode("utf-8") + "\n", newline=None))))
         except Exception:  # noqa: BLE001 - a damaged line
             rejected += 1
     return FrameBlock.from_messages(out), rejected
@@ -171,6 +171,18 @@ def test_damaged_lines_are_skipped_and_the_rest_read_as_python_can_reads_each_li
     ref, rejected = _python_can_per_line(bytes(data))
     assert_same(got, ref)
     assert len(reader.damaged) == rejected
+
+
+def test_a_line_with_a_stray_carriage_return_is_skipped_whole(tmp_path):
+    """hypothesis found it: python-can's text mode reads ``000#`` and fails on ``R``; the line is damage."""
+    path = tmp_path / "cr.log"
+    path.write_bytes(b"(0.000000) vcan0 000#\rR\n(0.000001) vcan0 123#11\n")
+    reader = CandumpBlocks(path)
+    got = _read(reader)
+    ref, rejected = _python_can_per_line(path.read_bytes())
+    assert rejected == 1 and len(reader.damaged) == 1
+    assert_same(got, ref)
+    assert len(ref.arbitration_id) == 1 and int(ref.arbitration_id[0]) == 0x123
 
 
 def test_odd_but_valid_candump_lines_read_as_python_can_reads_them(tmp_path):

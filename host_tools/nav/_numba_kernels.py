@@ -55,6 +55,23 @@ def _latitude_terms(lat, h):
     return s, np.cos(lat), A_M * (1.0 - E2) / (w * sw) + h, A_M / sw + h
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _coning_sculling(ax, ay, az, bx, by, bz, px, py, pz, qx, qy, qz):
+    """Two-sample coning and sculling for one sample (a, b) after the previous one (p, q).
+
+    Returns the coning-corrected rotation vector ``r = a + (p x a)/12`` and the sculling
+    and rotation compensated specific-force increment ``u = b + (a x b)/2 + (p x b + q x a)/12``,
+    both in the platform frame at the sample's start.
+    """
+    rx = ax + (py * az - pz * ay) / 12.0
+    ry = ay + (pz * ax - px * az) / 12.0
+    rz = az + (px * ay - py * ax) / 12.0
+    ux = bx + 0.5 * (ay * bz - az * by) + ((py * bz - pz * by) + (qy * az - qz * ay)) / 12.0
+    uy = by + 0.5 * (az * bx - ax * bz) + ((pz * bx - px * bz) + (qz * ax - qx * az)) / 12.0
+    uz = bz + 0.5 * (ax * by - ay * bx) + ((px * by - py * bx) + (qx * ay - qy * ax)) / 12.0
+    return rx, ry, rz, ux, uy, uz
+
+
 @numba.njit(cache=True, fastmath=False)
 def strapdown_chunk(dtheta, dvel, emit, dt, C, v, pos, prev, out_C, out_v, out_pos):
     """Integrate one chunk of increments in place; write the state at each ``emit`` sample.
@@ -93,14 +110,7 @@ def strapdown_chunk(dtheta, dvel, emit, dt, C, v, pos, prev, out_C, out_v, out_p
         zx = wen_x * dt
         zy = (wie_y + wen_y) * dt
         zz = (wie_z + wen_z) * dt
-        # coning-corrected rotation vector
-        rx = ax + (py * az - pz * ay) / 12.0
-        ry = ay + (pz * ax - px * az) / 12.0
-        rz = az + (px * ay - py * ax) / 12.0
-        # sculling and rotation compensated specific-force increment, platform frame
-        ux = bx + 0.5 * (ay * bz - az * by) + ((py * bz - pz * by) + (qy * az - qz * ay)) / 12.0
-        uy = by + 0.5 * (az * bx - ax * bz) + ((pz * bx - px * bz) + (qz * ax - qx * az)) / 12.0
-        uz = bz + 0.5 * (ax * by - ay * bx) + ((px * by - py * bx) + (qx * ay - qy * ax)) / 12.0
+        rx, ry, rz, ux, uy, uz = _coning_sculling(ax, ay, az, bx, by, bz, px, py, pz, qx, qy, qz)
         fx = C[0, 0] * ux + C[0, 1] * uy + C[0, 2] * uz
         fy = C[1, 0] * ux + C[1, 1] * uy + C[1, 2] * uz
         fz = C[2, 0] * ux + C[2, 1] * uy + C[2, 2] * uz
@@ -257,12 +267,7 @@ def inertial_chunk(dtheta, dvel, C, prev, out_V):
     for k in range(dtheta.shape[0]):
         ax, ay, az = dtheta[k, 0], dtheta[k, 1], dtheta[k, 2]
         bx, by, bz = dvel[k, 0], dvel[k, 1], dvel[k, 2]
-        rx = ax + (py * az - pz * ay) / 12.0
-        ry = ay + (pz * ax - px * az) / 12.0
-        rz = az + (px * ay - py * ax) / 12.0
-        ux = bx + 0.5 * (ay * bz - az * by) + ((py * bz - pz * by) + (qy * az - qz * ay)) / 12.0
-        uy = by + 0.5 * (az * bx - ax * bz) + ((pz * bx - px * bz) + (qz * ax - qx * az)) / 12.0
-        uz = bz + 0.5 * (ax * by - ay * bx) + ((px * by - py * bx) + (qx * ay - qy * ax)) / 12.0
+        rx, ry, rz, ux, uy, uz = _coning_sculling(ax, ay, az, bx, by, bz, px, py, pz, qx, qy, qz)
         vx += C[0, 0] * ux + C[0, 1] * uy + C[0, 2] * uz
         vy += C[1, 0] * ux + C[1, 1] * uy + C[1, 2] * uz
         vz += C[2, 0] * ux + C[2, 1] * uy + C[2, 2] * uz

@@ -156,7 +156,8 @@ def test_a_device_rejection_in_the_workers_is_one_line(command, tmp_path):
     out.mkdir()
     (out / "sins.blf").write_bytes(b"an earlier result")
     before = snapshot(out)
-    result = run_host([command, "--errors", cfg, "--duration", "20s", "--sequence", "OPT8", "--out", out])
+    # 4 min: past one OPT8 period (224 s), which compare and demo now require before emulating
+    result = run_host([command, "--errors", cfg, "--duration", "4m", "--sequence", "OPT8", "--out", out])
     assert_promise(result, (1,))           # stderr also holds the progress bar; the error is its last line
     assert "error:" in result.err.splitlines()[-1] and "TRAVEL_LIMIT" in result.err.splitlines()[-1], result.err
     assert_unchanged(before, result)

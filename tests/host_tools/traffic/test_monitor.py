@@ -13,12 +13,14 @@ from host_tools.traffic.monitor import LiveMonitor
 def test_imu_residuals_of_an_error_free_device_vanish_in_dwells_and_motions(emulator, tmp_path):
     """gyro minus earth rate minus gimbal rate, accelerometer minus gravity: what is left is the
     quantisation (dwell: thousandths of a deg/h; motion: the encoder LSB over the window)."""
-    channel, _ = emulator(speed=5.0, rate_dps=30.0, dwell_s=2.0)
+    # dwells of 6 s of device time, so that some 1-s windows lie wholly inside one (with 2-s dwells a
+    # window seen in DWELL mostly still held the end of the motion before it: a flaky minimum)
+    channel, _ = emulator(speed=5.0, rate_dps=30.0, dwell_s=6.0)
     bus = can.Bus(interface="virtual", channel=channel)
     monitor = LiveMonitor(load_database(), bitrate=1e6, data_bitrate=2e6, window_s=1.0)
     notifier = can.Notifier(bus, [monitor], timeout=0.05)
     run = threading.Thread(target=main, args=(["run", "-i", "virtual", "-c", channel, "--sequence", "OPT8",
-                                                "--duration", "20s", "-o", str(tmp_path / "r.log")],), daemon=True)
+                                                "--duration", "30s", "-o", str(tmp_path / "r.log")],), daemon=True)
     run.start()
     seen = {}
     try:

@@ -17,14 +17,11 @@ from tests.hostile.harness import assert_promise, assert_unchanged, leftovers, r
 
 
 @pytest.fixture(scope="module")
-def earlier(bases, tmp_path_factory):
+def earlier(decoded_base, tmp_path_factory):
     """An earlier result of decode and of nav (good ones, from the clean recording)."""
-    folder = tmp_path_factory.mktemp("earlier")
-    decoded = folder / "decoded.npz"
-    assert run_host(["decode", bases["classic.blf"], "-o", decoded]).status == 0
-    nav = folder / "nav.npz"
-    assert run_host(["nav", decoded, "-o", nav]).status == 0
-    return {"decode": decoded.read_bytes(), "nav": nav.read_bytes()}
+    nav = tmp_path_factory.mktemp("earlier") / "nav.npz"
+    assert run_host(["nav", decoded_base, "-o", nav]).status == 0
+    return {"decode": decoded_base.read_bytes(), "nav": nav.read_bytes()}
 
 
 def _check_all(entries, command, earlier_bytes, work, extra=()):

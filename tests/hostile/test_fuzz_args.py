@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -76,10 +77,10 @@ def test_every_numeric_option_is_refused_in_one_line_or_finite(command, option, 
 
 
 @pytest.fixture(scope="module")
-def files(bases, tmp_path_factory):
+def files(bases, decoded_base, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fuzz")
     decoded = folder / "decoded.npz"
-    assert run_host(["decode", bases["classic.blf"], "-o", decoded]).status == 0
+    shutil.copyfile(decoded_base, decoded)
     junk = folder / "junk.bin"
     junk.write_bytes(bytes(range(256)) * 4)
     (folder / "adir").mkdir()

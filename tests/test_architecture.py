@@ -35,10 +35,6 @@ ALLOWED = {
     "firmware_sim": set(),
 }
 
-# Known exceptions to the rules: none (issue 10 removed the last ones). The test fails on
-# any violation or cycle not listed, and on a listed one that no longer occurs.
-KNOWN_VIOLATIONS: set[tuple[str, str]] = set()
-KNOWN_CYCLES: set[frozenset[str]] = set()
 
 
 def module_name(path: Path) -> str:
@@ -105,8 +101,7 @@ def test_imports_point_down_the_layers():
             if src == dst or dst in ALLOWED[src]:
                 continue
             violations.add((module, target))
-    assert violations - KNOWN_VIOLATIONS == set(), "upward or sideways imports"
-    assert KNOWN_VIOLATIONS - violations == set(), "fixed: remove from KNOWN_VIOLATIONS"
+    assert violations == set(), "upward or sideways imports"
 
 
 def test_firmware_never_imports_the_host():
@@ -151,14 +146,8 @@ def strongly_connected(graph: dict[str, set[str]]) -> list[set[str]]:
 
 
 def test_no_import_cycles():
-    graph = import_graph()
-    allowed = {m for cycle in KNOWN_CYCLES for m in cycle}
-    pruned = {m: {t for t in ts if frozenset({m, t}) not in KNOWN_CYCLES} for m, ts in graph.items()}
-    cycles = strongly_connected(pruned)
+    cycles = strongly_connected(import_graph())
     assert cycles == [], f"import cycles: {cycles}"
-    still = {c for c in KNOWN_CYCLES if all(t in graph[m] for m in c for t in c if t != m)}
-    assert still == KNOWN_CYCLES, "fixed: remove from KNOWN_CYCLES"
-    assert allowed >= set().union(*KNOWN_CYCLES)
 
 
 def test_the_checker_sees_a_violation_and_a_cycle():

@@ -35,9 +35,10 @@ examples:
 
 --speed: 1 = real time (default), k = k times real time, max = as fast as the bus
 accepts. The watchdog ([watchdog] heartbeat_timeout_s) counts the host's silence on
-the simulation clock AND the wall clock: a host that heartbeats at 10 Hz of wall time
-is never faulted at any speed; one that stops is faulted after the timeout of wall
-time (of simulation time when slower than real time).
+the simulation clock AND the wall clock, as heartbeats reach its bus: a host whose
+heartbeats reach the bus at 10 Hz of wall time is never faulted at any speed; one that
+stops is faulted after the timeout of wall time (of simulation time when slower than
+real time). docs/firmware.md, "Watchdog", says what delays a heartbeat on its way.
 Bus options: python-can's own (can.cli, as can.logger and can.player take them);
 what wins: the command line, then --bus-config FILE[:SECTION], then the CAN_*
 environment variables when opted in (--bus-env or RINS_BUS_ENV=1); nothing else.

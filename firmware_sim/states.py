@@ -22,9 +22,9 @@ The watchdog trips when the host has been silent (no valid HostHeartbeat, and no
 or HOME accepted) for ``heartbeat_timeout_s`` on BOTH clocks: simulation time and wall
 time (:meth:`GimbalController.advance`'s ``wall_s``). For real firmware the two are one
 clock. An emulator faster than real time (``--speed 10``, ``max``) is bounded by the wall
-clock, so a host that heartbeats at its DBC cycle (100 ms of wall time) is never faulted
-whatever the speed, and a host that stops is faulted once ``heartbeat_timeout_s`` of wall
-time has passed; one slower than real time is bounded by simulation time.
+clock, so a host whose heartbeats arrive at their DBC cycle (100 ms of wall time) is never
+faulted whatever the speed, and a host that stops is faulted once ``heartbeat_timeout_s``
+of wall time has passed; one slower than real time is bounded by simulation time.
 
 A running sequence repeats until stopped: step i is motion i then a dwell of
 ``dwell_s``; CycleCount counts completed periods. Every command is answered with an

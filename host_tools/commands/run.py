@@ -43,8 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dbc", type=Path, default=DEFAULT_DBC_PATH, help="the host's DBC (default: %(default)s)")
     parser.epilog = (
         "The device's Identity is checked against the DBC's VERSION before anything moves.\n"
-        "HostHeartbeat is sent at 10 Hz throughout (of host time, or of device time when the\n"
-        "device runs faster than real time). Ctrl-C (or SIGTERM) stops the gimbal\n"
+        "HostHeartbeat is sent at 10 Hz of wall time throughout, whatever the device's speed\n"
+        "(its watchdog times silence on the wall clock too). Ctrl-C (or SIGTERM) stops the gimbal\n"
         "(STOP, then wait for IDLE) and keeps the log.\n\n"
         "examples:\n"
         "  rins-host run --interface socketcan --channel vcan0 --sequence OPT8 --duration 600 -o opt8.blf\n"

@@ -26,11 +26,17 @@ Everything here follows the DBC (``dbc/rins_gimbal.dbc``) and nothing else:
 ``DeviceLink`` is a ``can.Listener``: put it, alone, in a ``can.Notifier`` on the bus
 (``DeviceLink.attach`` does). It hands every frame, received or sent, to its taps
 (e.g. a ``host_tools.canbus.logs.LogRecorder``, ``host_tools.traffic.inspect.TrafficStats``) under
-one lock, so the taps see one ordered stream and are never called from two threads.
+one lock, so the taps see one ordered stream and are never called from two threads. A frame
+sent is queued for the taps, in counter order, and handed to them by the receiving thread
+before the next frame it receives (and by :meth:`DeviceLink.close`): a sender never waits for
+a tap, so a slow log writer or a receiver with a backlog cannot hold up the heartbeat (on a
+loaded machine the heartbeat thread waited more than a second for the tap lock that the
+busy receiving thread kept taking back; issue 12).
 """
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -145,6 +151,7 @@ class DeviceLink(can.Listener):
         self._tx_counters: dict[int, int] = {}
         self._counters_synced: set[str] = set()
         self._tap_lock = threading.Lock()
+        self._sent_untapped: collections.deque[can.Message] = collections.deque()   # sent, not yet tapped
         self._send_lock = threading.Lock()
         self._cond = threading.Condition()
         self._acks: list[Ack] = []
@@ -165,6 +172,7 @@ class DeviceLink(can.Listener):
         if self._notifier is not None:
             self._notifier.stop(timeout=2.0)
             self._notifier = None
+        self._tap(None)        # the frames sent since the last one received
 
     def __enter__(self) -> DeviceLink:
         return self.attach()
@@ -172,10 +180,16 @@ class DeviceLink(can.Listener):
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _tap(self, msg: can.Message) -> None:
+    def _tap(self, msg: can.Message | None) -> None:
+        """Hand the frames sent and not yet tapped, then ``msg`` (received; None: none), to the taps."""
         with self._tap_lock:
-            for tap in self.taps:
-                tap(msg)
+            while self._sent_untapped:
+                sent = self._sent_untapped.popleft()
+                for tap in self.taps:
+                    tap(sent)
+            if msg is not None:
+                for tap in self.taps:
+                    tap(msg)
 
     def on_message_received(self, msg: can.Message) -> None:
         self._tap(msg)
@@ -259,7 +273,8 @@ class DeviceLink(can.Listener):
         """Encode, count, seal and send one host frame.
 
         A send the bus refuses is tried ``send_attempts`` times in all (with a growing
-        pause). The frame goes to the taps once it is sent, in counter order.
+        pause). Once sent, the frame is queued for the taps in counter order (the receiving
+        thread hands it to them before the next frame received; :meth:`close` at the end).
 
         Parameters
         ----------
@@ -301,7 +316,7 @@ class DeviceLink(can.Listener):
                     delay *= 2
             self._tx_counters[frame_id] = counter
             msg.timestamp = time.time()
-            self._tap(msg)   # under the send lock: two sending threads tap in counter order
+            self._sent_untapped.append(msg)   # under the send lock: in counter order; never waits for a tap
         return frame_id, counter
 
     def sync_counters(self, name: str) -> None:

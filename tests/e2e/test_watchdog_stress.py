@@ -10,9 +10,14 @@ timeout (1 s of wall time at 10x); the test measures, on its own bus client, the
 from the last HostHeartbeat to the first DeviceStatus with FaultWatchdog set: at least the
 timeout less one heartbeat period and the relay's latency, at most the timeout plus
 ``DETECTION_SLACK_S`` (one control tick, one DeviceStatus, the relay through the server
-on a loaded machine).
+on a loaded machine). Times are the frames' bus timestamps (the server's virtual bus
+stamps a frame as it is put on the bus), so the test's own client, filtered in the server
+to these two messages so that it does not double the relay's work, adds no latency of its own.
+A run that faults is reported with the largest HostHeartbeat gap on the bus during it: a gap
+under the timeout means the device faulted a host whose heartbeats were on the bus in time.
 """
 
+import os
 import re
 import signal
 import subprocess
@@ -45,17 +50,26 @@ class _Watcher(can.Listener):
         self.heartbeat_id = db.get_message_by_name("HostHeartbeat").frame_id
         self.status = db.get_message_by_name("DeviceStatus")
         self.lock = threading.Lock()
-        self.heartbeats: list[float] = []
+        self.heartbeats: list[float] = []      # bus timestamps (time.time() of the server), s
         self.faults: list[float] = []
 
+    @property
+    def can_filters(self) -> list[dict]:
+        return [{"can_id": i, "can_mask": 0x7FF} for i in (self.heartbeat_id, self.status.frame_id)]
+
     def on_message_received(self, msg):
-        now = time.monotonic()
         if msg.arbitration_id == self.heartbeat_id:
             with self.lock:
-                self.heartbeats.append(now)
+                self.heartbeats.append(msg.timestamp)
         elif msg.arbitration_id == self.status.frame_id and self.status.decode(msg.data)["FaultWatchdog"]:
             with self.lock:
-                self.faults.append(now)
+                self.faults.append(msg.timestamp)
+
+    def largest_heartbeat_gap_s(self, start_s: float, end_s: float) -> float:
+        """The longest time between two HostHeartbeats on the bus in [start_s, end_s] (time.time())."""
+        with self.lock:
+            beats = [t for t in self.heartbeats if start_s <= t <= end_s]
+        return max((b - a for a, b in zip(beats, beats[1:])), default=float("nan"))
 
     def on_error(self, exc):
         pass
@@ -73,23 +87,28 @@ def test_sped_up_runs_never_false_fault_and_a_killed_host_is_faulted_in_time(pro
     config = tmp_path / "fw.toml"
     config.write_text("[gimbal]\nrate_dps = 90.0\ndwell_s = 0.5\n")   # a motion: 2 s of device time
     start_device(processes, remote_url, "--config", str(config), speed=SPEED)
-    bus = can.Bus(interface="remote", channel=remote_url)
     watcher = _Watcher()
+    bus = can.Bus(interface="remote", channel=remote_url, can_filters=watcher.can_filters)
     notifier = can.Notifier(bus, [watcher], timeout=0.05)
-    outcomes, detections, after_kill = [], [], []
+    outcomes, gaps, detections, after_kill = [], [], [], []
     try:
         for i in range(RUNS):
+            start_s = time.time()
             outcomes.append(_run(remote_url, tmp_path / f"run{i}.blf"))
+            gaps.append(watcher.largest_heartbeat_gap_s(start_s, time.time()))
+        false_faults = [(i, o, f"largest heartbeat gap on the bus {gaps[i]:.3f} s")
+                        for i, o in enumerate(outcomes) if o != (0, "none")]
+        print(f"{RUNS} runs at --speed {SPEED:g} on loaded cores (load average {os.getloadavg()[0]:.1f}): "
+              f"{RUNS - len(false_faults)} clean, largest HostHeartbeat gap on the bus {max(gaps):.3f} s; "
+              f"not clean: {false_faults}", flush=True)
         for k in range(KILLS):
             detections.append(_kill_a_host_mid_run(processes, remote_url, watcher, tmp_path / f"killed{k}.log"))
             after_kill.append(_run(remote_url, tmp_path / f"after{k}.blf"))   # clears the fault itself
     finally:
         notifier.stop(timeout=2.0)
         bus.shutdown()
-    false_faults = [(i, o) for i, o in enumerate(outcomes) if o != (0, "none")]
-    print(f"{RUNS} runs at --speed {SPEED:g} on loaded cores: {RUNS - len(false_faults)} clean; "
-          f"killed hosts faulted after {', '.join(f'{d:.3f}' for d in detections)} s of wall silence; "
-          f"runs after a kill: {after_kill}")
+    print(f"killed hosts faulted after {', '.join(f'{d:.3f}' for d in detections)} s of silence on the bus; "
+          f"runs after a kill: {after_kill} (load average {os.getloadavg()[0]:.1f})")
     assert not false_faults, false_faults
     assert all(o == (0, "none") for o in after_kill), after_kill
     assert len(detections) == KILLS
@@ -123,8 +142,7 @@ def _kill_a_host_mid_run(processes, url, watcher: _Watcher, log) -> float:
         watcher.faults.clear()
     host.send_signal(signal.SIGKILL)
     host.wait(timeout=30)
-    killed_at = time.monotonic()
-    deadline = killed_at + 30
+    deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         with watcher.lock:
             if watcher.faults:

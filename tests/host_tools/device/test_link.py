@@ -159,6 +159,57 @@ def test_heartbeat_is_sent_at_10_hz_with_counter_and_crc(link_on):
     assert 0.08 < sum(periods) / len(periods) < 0.15
 
 
+def test_a_receiving_thread_stuck_in_a_tap_never_holds_up_the_heartbeat(link_on):
+    """Issue 12: on a loaded machine the heartbeat thread waited more than a second for the tap
+    lock that the receiving thread (a backlog of frames for the log) kept taking back, and the
+    device faulted a host that was alive. Here a tap holds the receiving thread for 1.5 s: the
+    heartbeat goes on at 10 Hz all the same (before the fix: not one heartbeat in that time)."""
+    channel = unique_channel("h4")
+    device = can.Bus(interface="virtual", channel=channel)
+    stalled, release = threading.Event(), threading.Event()
+
+    def stalling_tap(msg):
+        if msg.arbitration_id == 0x100 and not release.is_set():
+            stalled.set()
+            release.wait(5.0)
+
+    try:
+        link = link_on(channel, taps=[stalling_tap])
+        link.start_heartbeat()
+        device.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))
+        assert stalled.wait(2.0)
+        stall_start = time.time()
+        time.sleep(1.5)
+        stall_end = time.time()
+        release.set()
+        link.stop_heartbeat()
+        beats = [m.timestamp for m in iter(lambda: device.recv(timeout=0.0), None) if m.arbitration_id == 0x84]
+    finally:
+        release.set()
+        device.shutdown()
+    during = [stall_start] + [t for t in beats if stall_start < t < stall_end] + [stall_end]
+    gaps = [b - a for a, b in zip(during, during[1:])]
+    assert max(gaps) < 0.5, gaps           # the device's watchdog (1 s) never sees this host silent
+
+
+def test_sent_frames_reach_the_taps_in_order_before_the_next_frame_received_and_at_close(link_on):
+    channel = unique_channel("h4")
+    device = can.Bus(interface="virtual", channel=channel)
+    tapped = []
+    try:
+        link = link_on(channel, taps=[tapped.append])
+        for _ in range(3):
+            link.send("HostHeartbeat", {})
+        device.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))
+        link.wait_for(lambda: len(tapped) >= 4, 2.0, "the received frame in the taps")
+        link.send("HostHeartbeat", {})
+        link.close()                      # the frame sent since the last one received
+    finally:
+        device.shutdown()
+    assert [(m.arbitration_id, m.data[1] & 0x0F if m.arbitration_id == 0x84 else None) for m in tapped] == [
+        (0x84, 0), (0x84, 1), (0x84, 2), (0x100, None), (0x84, 3)]
+
+
 def test_against_the_emulator_identity_state_upload_and_a_device_side_rejection(emulator, link_on):
     channel, node = emulator(speed=10.0)
     link = link_on(channel)

@@ -8,11 +8,13 @@ the log stops early (a cut last line or container; any error of python-can's rea
 
 - ``.blf``: :class:`~host_tools.canbus.blf_blocks.BlfBlocks`;
 - ``.log``: :class:`~host_tools.canbus.candump_blocks.CandumpBlocks`;
-- ``.asc``, ``.csv``, ``.mf4``, ``.trc``, ``.db``, gzipped text, and a rotated set of
-  any format (``formats.log_set``): python-can's ``LogReader`` through
-  :func:`host_tools.canbus.logs.read_log`, ``MESSAGE_BLOCK`` messages to a block
+- ``.asc``, ``.csv``, ``.mf4``, ``.trc``, ``.db``, gzipped text: python-can's ``LogReader``
+  through :func:`host_tools.canbus.logs.read_log`, ``MESSAGE_BLOCK`` messages to a block
   (imported only then: ``import can`` pulls asammdf and pandas when the mf4 extra is
-  installed). These stop at the first unreadable record, as python-can does.
+  installed). These stop at the first unreadable record, as python-can does;
+- a set rotated by ``record --rotate`` (given its base name): its files one after the
+  other through the reader of their format, as one stream
+  (:class:`~host_tools.canbus.rotated.SetStream`: order, missing parts, damage rules).
 
 Both vectorised readers give, field for field, what python-can's readers give
 (tests/host_tools/canbus/test_log_blocks.py).
@@ -26,8 +28,9 @@ from pathlib import Path
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.formats import check_content, log_set, read_suffix
+from host_tools.canbus.formats import read_suffix
 from host_tools.canbus.frames import Damage, FrameBlock, LogReadError
+from host_tools.canbus.rotated import SetStream, check_log
 from host_tools.exceptions import UsageError
 
 MESSAGE_BLOCK = 100_000
@@ -35,7 +38,7 @@ VECTORISED = {".blf": BlfBlocks, ".log": CandumpBlocks}
 
 
 class MessageBlocks:
-    """python-can's reader (``read_log``) for any format, its messages gathered into blocks."""
+    """python-can's reader (``read_log``) for one file of any format, its messages gathered into blocks."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -46,7 +49,7 @@ class MessageBlocks:
 
         messages = []
         try:
-            for msg in read_log(self.path):
+            for msg in read_log(self.path, whole_set=False):
                 messages.append(msg)
                 if len(messages) >= MESSAGE_BLOCK:
                     yield FrameBlock.from_messages(messages)
@@ -59,6 +62,13 @@ class MessageBlocks:
             yield FrameBlock.from_messages(messages)
 
 
+def measure(block: FrameBlock) -> tuple[int, float | None, float | None]:
+    """(frames, first timestamp, last timestamp) of a block."""
+    if not len(block):
+        return 0, None, None
+    return len(block), float(block.timestamp_s[0]), float(block.timestamp_s[-1])
+
+
 def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = False):
     """The FrameBlocks of the log at ``path`` (see the module docstring).
 
@@ -68,18 +78,14 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
     """
     path = Path(path)
     suffix = read_suffix(path)
-    if not path.is_file():
-        raise UsageError(f"{path}: no such log file")
-    check_content(path, suffix)              # another format under this suffix: one line, not a parse
-    if python_can or suffix not in VECTORISED or _rotated(path):
-        if follow is not None:
-            raise UsageError(f"{path}: --follow reads .blf and .log logs only, not a rotated set")
-        return MessageBlocks(path)
-    return VECTORISED[suffix](path, follow=follow)
-
-
-def _rotated(path: Path) -> bool:
-    """True when ``path`` is the base of a set rotated by ``record --rotate``: python-can's
-    reader (``read_log``) reads the set as one stream; the vectorised readers read one file."""
-    return len(log_set(path)) > 1
-
+    files, problem = check_log(path)
+    vectorised = not python_can and suffix in VECTORISED
+    if follow is not None and not vectorised:
+        raise UsageError(f"{path}: --follow reads .blf and .log logs only")
+    if follow is not None:
+        if len(files) > 1 or problem:
+            raise UsageError(f"{path}: --follow reads one file, not a rotated set")
+        return VECTORISED[suffix](path, follow=follow)
+    if len(files) == 1 and problem is None:
+        return VECTORISED[suffix](path) if vectorised else MessageBlocks(path)
+    return SetStream(path, files, problem, VECTORISED[suffix] if vectorised else MessageBlocks, measure)

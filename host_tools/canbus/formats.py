@@ -88,19 +88,3 @@ def check_content(path: Path, suffix: str) -> None:
     if found and found[0] != suffix:
         raise UsageError(f"{path}: the content is {found[1]} log, not {suffix} (format mismatch): "
                          f"name it {path.with_suffix(found[0]).name}")
-
-
-_ROTATED = re.compile(r"_\d{4}-\d{2}-\d{2}T\d{6}_#(\d+)$")
-
-
-def log_set(path: str | Path) -> list[Path]:
-    """The files of the log ``path`` in order: its rotated parts (``STEM_<date>T<time>_#NNN.SUFFIX``,
-    by NNN) and then ``path`` itself; just ``[path]`` when it was never rotated."""
-    path = Path(path)
-    suffix = "".join(path.suffixes[-1:])
-    parts = []
-    for candidate in path.parent.glob(f"{path.name[: len(path.name) - len(suffix)]}_*{suffix}"):
-        match = _ROTATED.search(candidate.name[: len(candidate.name) - len(suffix)])
-        if match and candidate.name[: match.start()] == path.name[: len(path.name) - len(suffix)]:
-            parts.append((int(match.group(1)), candidate))
-    return [p for _, p in sorted(parts)] + [path]

@@ -64,11 +64,11 @@ from host_tools.canbus.formats import (
     ROTATING_SUFFIXES,
     TEXT_SUFFIXES,
     check_content,
-    log_set,
     log_suffix,
     read_suffix,
 )
 from host_tools.canbus.frames import LogReadError
+from host_tools.canbus.rotated import SetStream, check_log
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
 
@@ -241,27 +241,18 @@ def _blf_tail_problem(path: Path) -> str | None:
     return None
 
 
-def read_log(path: str | Path) -> Iterator[can.Message]:
+def read_log(path: str | Path, whole_set: bool = True) -> Iterator[can.Message]:
     """Yield the frames of a log through python-can's LogReader, in file order; a rotated
-    log (``log_set``) is read as one stream, its parts in order.
+    log is read as one stream, its files in order (``rotated.SetStream``; ``whole_set=False``:
+    the file ``path`` alone).
 
     On a truncated or corrupt log it yields every frame it can read, then raises
     :class:`LogReadError` (frame index in the whole stream, time of the last good frame,
     reason). A missing file or an unsupported suffix raises UsageError.
     """
     path = Path(path)
-    read_suffix(path)
-    if not path.is_file():
-        raise UsageError(f"{path}: no such log file")
-    count = 0
-    for part in log_set(path):
-        try:
-            for msg in _read_one(part):
-                yield msg
-                count += 1
-        except LogReadError as exc:
-            where = f"{part.name}: " if part != path else ""
-            raise LogReadError(count, exc.time_s, where + exc.reason) from None
+    files, problem = check_log(path) if whole_set else ([path], None)
+    yield from SetStream(path, files, problem, _read_one, lambda msg: (1, msg.timestamp, msg.timestamp))
 
 
 def _read_one(path: Path) -> Iterator[can.Message]:

@@ -290,3 +290,44 @@ def test_open_log_picks_the_reader_and_python_can_on_request(tmp_path):
         assert len(ref) == 5
     with pytest.raises(Exception, match="no such log file"):
         open_log(tmp_path / "missing.blf")
+
+
+def _write_set(folder, suffix, messages, max_bytes):
+    """A set written by python-can's own rotating logger (parts renamed as it rotates)."""
+    base = folder / f"x{suffix}"
+    with can.SizedRotatingLogger(base, max_bytes=max_bytes) as logger:
+        for msg in messages:
+            logger.on_message_received(msg)
+    return base
+
+
+@settings(settings.get_profile("readers"))
+@given(messages=frames(max_size=120), max_bytes=st.sampled_from([300, 1500, 6000]),
+       suffix=st.sampled_from([".blf", ".log"]), cut=st.one_of(st.none(), st.tuples(st.booleans(), st.floats(0, 1))))
+def test_a_rotated_set_reads_as_one_stream_as_python_can_reads_it(tmp_path_factory, messages, max_bytes, suffix,
+                                                                  cut):
+    """open_log of a set's base name: the vectorised readers file after file give what python-can's
+    path gives (both through rotated.SetStream), and that is python-can's own readers on each file
+    in turn, up to where both stop; a cut last or middle file stops both at the same frame."""
+    from host_tools.canbus.rotated import log_set
+
+    base = _write_set(tmp_path_factory.mktemp("set"), suffix, messages, max_bytes)
+    files = log_set(base)
+    if cut is not None and len(files) > 1:
+        victim = files[-1] if cut[0] else files[len(files) // 2 - 1]
+        data = victim.read_bytes()
+        victim.write_bytes(data[: int(len(data) * cut[1])])
+    ref, ref_stop = _vector_prefix(open_log(base, python_can=True))
+    got, got_stop = _vector_prefix(open_log(base))
+    assert_same(got, ref)
+    assert got_stop == ref_stop
+    each = []
+    for file in files:
+        try:
+            each.extend(can.LogReader(file))
+        except Exception:  # noqa: BLE001 - python-can's own reader on a file cut on purpose
+            break
+    independent = FrameBlock.from_messages(each)
+    assert_same(ref, independent.take(slice(0, len(ref))))
+    if cut is None and all(b.timestamp >= a.timestamp for a, b in zip(messages, messages[1:])):
+        assert ref_stop is None and len(ref) == len(messages)

@@ -10,7 +10,8 @@ import can
 import pytest
 
 from host_tools.canbus.formats import FORMAT_LOSSES, READ_SUFFIXES, read_suffix
-from host_tools.canbus.logs import LogRecorder, log_set, parse_rotation, read_log
+from host_tools.canbus.logs import LogRecorder, parse_rotation, read_log
+from host_tools.canbus.rotated import log_set
 from host_tools.cli import main
 from host_tools.exceptions import UsageError
 from tests.helpers.synth_frames import imu_stream

@@ -176,3 +176,28 @@ def test_decode_imports_only_what_it_uses(tmp_path):
     assert probe("decode", "--help") == ("0", set())
     assert probe("decode", str(log), "-o", str(tmp_path / "a.npz"))[0] == "0"   # compiles the DBC
     assert probe("decode", str(log), "-o", str(tmp_path / "b.npz")) == ("0", {"numpy"})
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+@pytest.mark.parametrize("cut", [None, "last", "middle"])
+def test_a_rotated_set_decodes_the_same_through_either_reader(tmp_path, suffix, cut):
+    """A set rotated by the recorder (real rotations, frames with dates): decode through the
+    vectorised readers equals decode through python-can's, whole, with a cut last file (the
+    recorder killed) and with a cut middle file (both stop at the same frame)."""
+    from host_tools.canbus.rotated import log_set
+
+    log = tmp_path / f"run{suffix}"
+    with LogRecorder(log, rotate=("size", 30_000)) as rec:
+        for msg in imu_stream(3000, "classic", t0=time.time()):
+            rec.on_message_received(msg)
+    files = log_set(log)
+    assert len(files) >= 4
+    if cut is not None:
+        victim = files[-1] if cut == "last" else files[1]
+        victim.write_bytes(victim.read_bytes()[:-7])
+    summary = assert_same_decode(log, tmp_path)
+    assert bool(summary.stopped_at) == (cut is not None)
+    if cut is None:
+        assert summary.samples == 3000 and summary.gaps == 0
+    elif cut == "middle":
+        assert files[1].name in summary.stopped_at

@@ -1,0 +1,195 @@
+"""A log rotated by ``record --rotate``: its files, their order, and reading them as one stream.
+
+python-can's rotating logger (``can.io.logger.SizedRotatingLogger``) writes ``STEM.SUFFIX``;
+at each rotation it closes that file, renames it ``STEM_<YYYY-mm-dd>T<HHMMSS>_#NNN.SUFFIX``
+(the local wall time of the rotation; NNN the rotation count from 000) and starts a new
+``STEM.SUFFIX``. So a set is its parts by NNN, then the base file, the newest (``log_set``).
+The recorder names parts as python-can does, except that it keeps the whole stem of a
+dotted base name (python-can cuts ``run.1.blf`` to ``run_..._#000.blf``, which ``run.2.blf``
+would share; ``part_name``).
+
+Read as one stream (``SetStream``; given the base name, by decode, inspect, nav and
+monitor --replay), through the reader each file's format has (the vectorised ones for
+.blf and .log). The damage rules are a single file's, across the set: a stretch a reader
+skips inside a file is counted (its reason names the part) and reading goes on; the stream
+stops, with :class:`~host_tools.canbus.frames.LogReadError` after every frame before it,
+at the first of:
+
+- a file that cannot be read to its end (a cut last file is the recorder killed; a cut
+  middle file is damage after the recording, since python-can closes a part before it
+  renames it);
+- a part missing from the numbers (they run #000, #001, ... without a hole): named;
+- two parts with one number, or a part stamped earlier than the part before it: the parts
+  of two recordings, or renamed ones;
+- a part whose first frame is earlier than the first frame of the part before it (the
+  files' contents swapped). Only frames carrying a date are compared (after 1990): a .blf of
+  frames without one restarts its clock in every file.
+
+A part missing after the last one present cannot be told from the names (the base file
+follows the last part whatever its number).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+from host_tools.canbus.formats import check_content, read_suffix
+from host_tools.canbus.frames import Damage, LogReadError
+from host_tools.exceptions import UsageError
+
+_ROTATED = re.compile(r"_(\d{4}-\d{2}-\d{2}T\d{6})_#(\d+)$")
+DATED_S = 631152000.0    # 1990-01-01 in Unix time: python-can's BLF writer's test for a date
+
+
+def _split(path: Path) -> tuple[str, str]:
+    """(stem, suffix) of a log path: the last suffix is the format's."""
+    suffix = path.suffix
+    return path.name[: len(path.name) - len(suffix)], suffix
+
+
+def part_name(base: str | Path, python_can_name: str | Path) -> str:
+    """The name of a rotated part of ``base``: python-can's default name (``python_can_name``,
+    ``STEM_<date>T<time>_#NNN.SUFFIX``) with the whole stem of ``base`` kept."""
+    base, default = Path(base), Path(python_can_name)
+    match = re.search(r"_(\d{4}-\d{2}-\d{2}T\d{6})_#(\d+)", default.name)
+    stem, suffix = _split(base)
+    return str(base.with_name(f"{stem}_{match.group(1)}_#{match.group(2)}{suffix}"))
+
+
+def _parts(path: Path) -> list[tuple[int, str, Path]]:
+    """(number, stamp, path) of every rotated part of the base ``path`` on disk, by number then stamp."""
+    stem, suffix = _split(path)
+    found = []
+    for candidate in path.parent.glob(f"{glob_escape(stem)}_*{glob_escape(suffix)}"):
+        cstem, _ = _split(candidate)
+        match = _ROTATED.search(cstem)
+        if match and cstem[: match.start()] == stem and candidate.is_file():
+            found.append((int(match.group(2)), match.group(1), candidate))
+    return sorted(found, key=lambda p: (p[0], p[1]))
+
+
+def glob_escape(text: str) -> str:
+    """``text`` as a literal in a glob pattern."""
+    return re.sub(r"([*?\[])", r"[\1]", text)
+
+
+def log_set(path: str | Path) -> list[Path]:
+    """The files of the log ``path`` in order: its rotated parts by number, then ``path``
+    itself; just ``[path]`` when it was never rotated."""
+    path = Path(path)
+    return [p for _, _, p in _parts(path)] + [path]
+
+
+def earlier_parts(path: str | Path) -> list[Path]:
+    """The rotated parts on disk that belong to the base ``path`` (what a new log there replaces)."""
+    return [p for _, _, p in _parts(Path(path))]
+
+
+def set_files(path: str | Path) -> tuple[list[Path], str | None]:
+    """The files of the set ``path`` to read in order, and why the stream stops after them
+    (None when the set is whole): a missing number, a number twice, stamps out of order."""
+    path = Path(path)
+    stem, suffix = _split(path)
+    parts = _parts(path)
+    files: list[Path] = []
+    for k, (number, stamp, part) in enumerate(parts):
+        if number != k:
+            if k < number:
+                after = f" after {parts[k - 1][2].name}" if k else ""
+                missing = f"#{k:03}" if number == k + 1 else f"#{k:03}..#{number - 1:03}"
+                other = sorted(p.name for p in path.parent.glob(f"{glob_escape(stem)}_*_#{k:03}.*")
+                               if p.suffix.lower() != suffix.lower())
+                also = f"; {other[0]} is there, another format" if other else ""
+                return files, f"part {missing} of the set is missing{after} (before {part.name}){also}"
+            return files, (f"two parts numbered #{number:03} ({parts[k - 1][2].name}, {part.name}): "
+                           "parts of two recordings")
+        if k and stamp < parts[k - 1][1]:
+            return files, (f"{part.name} is stamped before {parts[k - 1][2].name}: "
+                           "renamed parts, or parts of two recordings")
+        files.append(part)
+    return files + [path], None
+
+
+def check_log(path: str | Path) -> tuple[list[Path], str | None]:
+    """``set_files`` of a log about to be read, after the checks every reader makes first:
+    the suffix is a format python-can reads, the file exists, and no file of the set holds
+    another format than the suffix says. UsageError (one line) otherwise."""
+    path = Path(path)
+    suffix = read_suffix(path)
+    if not path.is_file():
+        parts = earlier_parts(path) if path.parent.is_dir() else []
+        hint = (f" (its rotated parts are there, e.g. {parts[-1].name}: give one by name to read it alone)"
+                if parts else "")
+        raise UsageError(f"{path}: no such log file{hint}")
+    files, problem = set_files(path)
+    for file in files:
+        check_content(file, suffix)   # another format under this suffix: one line, not a parse
+    return files, problem
+
+
+def shift(damage: Damage, frames_before: int, part: Path, base: Path) -> Damage:
+    """A damaged stretch of one file as a stretch of the set's stream."""
+    where = "" if part == base else f"{part.name}: "
+    return Damage(damage.byte_offset, damage.frame_index + frames_before, damage.what, where + damage.reason)
+
+
+class SetStream:
+    """The items (FrameBlocks or python-can messages) of the files of a set as one stream,
+    with the damage and stop rules of the module docstring.
+
+    ``files``/``problem``: as :func:`set_files` gives them; ``open_file(path)``: an iterable of
+    the items of one file, with a ``damaged`` list when it skips damage; ``measure(item)``:
+    (frames, first timestamp, last timestamp) of an item.
+    """
+
+    def __init__(self, base: Path, files: list[Path], problem: str | None,
+                 open_file: Callable[[Path], Iterable], measure: Callable):
+        self.base, self.files, self.problem = Path(base), files, problem
+        self.open_file, self.measure = open_file, measure
+        self.damaged: list[Damage] = []
+        self.frames = 0
+        self.last_time_s: float | None = None
+        self._first_s: float | None = None   # the first frame's time of the file before
+
+    def __iter__(self) -> Iterator:
+        for part in self.files:
+            yield from self.read_file(part)
+        if self.problem:
+            raise LogReadError(self.frames, self.last_time_s, self.problem)
+
+    def read_file(self, part: Path, reader: Iterable | None = None) -> Iterator:
+        """The items of one file of the set (``reader``: already opened on it)."""
+        reader = self.open_file(part) if reader is None else reader
+        items = iter(reader)
+        before, first, problem = self.frames, True, None
+        try:
+            for item in items:
+                n, t_first, t_last = self.measure(item)
+                if not n:
+                    continue
+                if first:
+                    first, problem = False, self._order_problem(part, t_first)
+                    if problem:
+                        break
+                self.frames += n
+                self.last_time_s = t_last
+                yield item
+        except LogReadError as exc:
+            where = "" if part == self.base else f"{part.name}: "
+            raise LogReadError(self.frames, self.last_time_s, where + exc.reason) from None
+        finally:
+            getattr(items, "close", lambda: None)()
+            self.damaged += [shift(d, before, part, self.base) for d in getattr(reader, "damaged", ())]
+        if problem:
+            raise LogReadError(self.frames, self.last_time_s, problem)
+
+    def _order_problem(self, part: Path, t_first: float) -> str | None:
+        """Why ``part``, whose first frame is at ``t_first``, cannot follow the file before it."""
+        earlier, self._first_s = self._first_s, t_first
+        if earlier is not None and DATED_S <= t_first < earlier:
+            name = part.name if part != self.base else f"{part.name} (the base file)"
+            return (f"{name} starts (t={t_first:.6f} s) before the part before it does (t={earlier:.6f} s): "
+                    "the files of the set are out of order")
+        return None

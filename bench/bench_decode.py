@@ -205,6 +205,36 @@ def readers(minutes: float, directory: Path) -> dict[str, Path]:
     return logs
 
 
+def mf4_reader(minutes: float, directory: Path, repeats: int) -> None:
+    """The .mf4 row: python-can's MF4Reader alone against the columnar reader, decode both
+    ways, and the two whole processes, on one log written by python-can's MF4Writer."""
+    db = load_database()
+    log = directory / "e2e.mf4"
+    frames = write_log(log, minutes)
+    start = time.perf_counter()
+    n = sum(1 for _ in can.LogReader(log))
+    python_can_s = time.perf_counter() - start
+    start = time.perf_counter()
+    m = sum(len(b) for b in open_log(log))
+    vector_s = time.perf_counter() - start
+    assert n == m == frames
+    start = time.perf_counter()
+    decode_log(log, directory / "today.npz", db, python_can=True)
+    today_s = time.perf_counter() - start
+    start = time.perf_counter()
+    decode_log(log, directory / "vector.npz", db)
+    decode_s = time.perf_counter() - start
+    print(f"== .mf4: the same {minutes:g}-minute log, python-can's MF4Reader against asammdf's columns ({load()})")
+    print(f"  readers alone: python-can {frames / python_can_s:,.0f} frames/s, columnar {frames / vector_s:,.0f} "
+          f"frames/s: {python_can_s / vector_s:.1f}x; decode to .npz: python-can path {frames / today_s:,.0f}/s, "
+          f"columnar {frames / decode_s:,.0f}/s: {today_s / decode_s:.1f}x")
+    peer = _process_s([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)
+    ours = _process_s([sys.executable, "-m", "host_tools.cli", "decode", str(log), "-o", str(directory / "p.npz")],
+                      repeats)
+    print(f"  whole processes (best of {repeats}): LogReader + Message.decode {peer:.2f} s, rins-host decode "
+          f"{ours:.2f} s: {peer / ours:.1f}x")
+
+
 _PEER = """
 import sys
 import can
@@ -309,6 +339,7 @@ def main() -> None:
             batch_vs_cantools(n_frames)
             logs = readers(minutes, Path(tmp))
             processes(logs, Path(tmp), repeats)
+            mf4_reader(minutes, Path(tmp), repeats)
             check_fast_writer(Path(tmp), 1)
         if not args.no_long:
             peak_memory(hours, Path(tmp))

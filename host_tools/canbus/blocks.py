@@ -8,61 +8,38 @@ the log stops early (a cut last line or container; any error of python-can's rea
 
 - ``.blf``: :class:`~host_tools.canbus.blf_blocks.BlfBlocks`;
 - ``.log``: :class:`~host_tools.canbus.candump_blocks.CandumpBlocks`;
-- ``.asc``, ``.csv``, ``.mf4``, ``.trc``, ``.db``, gzipped text, and a rotated set of
+- ``.mf4``: :class:`~host_tools.canbus.mf4_blocks.Mf4Blocks` (asammdf's columns; python-can's
+  reader where it cannot vouch for the same frames);
+- ``.asc``, ``.csv``, ``.trc``, ``.db``, gzipped text, and a rotated set of
   any format (``formats.log_set``): python-can's ``LogReader`` through
-  :func:`host_tools.canbus.logs.read_log`, ``MESSAGE_BLOCK`` messages to a block
-  (imported only then: ``import can`` pulls asammdf and pandas when the mf4 extra is
+  :func:`host_tools.canbus.logs.read_log` (:class:`~host_tools.canbus.message_blocks.MessageBlocks`;
+  imported only then: ``import can`` pulls asammdf and pandas when the mf4 extra is
   installed). These stop at the first unreadable record, as python-can does.
 
-Both vectorised readers give, field for field, what python-can's readers give
-(tests/host_tools/canbus/test_log_blocks.py).
+The vectorised readers give, field for field, what python-can's readers give
+(tests/host_tools/canbus/test_log_blocks.py, test_mf4_blocks.py).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.follow import Follow
 from host_tools.canbus.formats import check_content, log_set, read_suffix
-from host_tools.canbus.frames import Damage, FrameBlock, LogReadError
+from host_tools.canbus.message_blocks import MessageBlocks
+from host_tools.canbus.mf4_blocks import Mf4Blocks
 from host_tools.exceptions import UsageError
 
-MESSAGE_BLOCK = 100_000
-VECTORISED = {".blf": BlfBlocks, ".log": CandumpBlocks}
-
-
-class MessageBlocks:
-    """python-can's reader (``read_log``) for any format, its messages gathered into blocks."""
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.damaged: list[Damage] = []
-
-    def __iter__(self) -> Iterator[FrameBlock]:
-        from host_tools.canbus.logs import read_log
-
-        messages = []
-        try:
-            for msg in read_log(self.path):
-                messages.append(msg)
-                if len(messages) >= MESSAGE_BLOCK:
-                    yield FrameBlock.from_messages(messages)
-                    messages = []
-        except LogReadError:
-            if messages:     # the frames read before it, then the error
-                yield FrameBlock.from_messages(messages)
-            raise
-        if messages:
-            yield FrameBlock.from_messages(messages)
+VECTORISED = {".blf": BlfBlocks, ".log": CandumpBlocks, ".mf4": Mf4Blocks}
+FOLLOWABLE = (".blf", ".log")
 
 
 def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = False):
     """The FrameBlocks of the log at ``path`` (see the module docstring).
 
-    ``follow``: decode a log still being written (.blf and .log only); ``python_can``:
+    ``follow``: decode a log still being written (FOLLOWABLE formats only); ``python_can``:
     read with python-can's reader whatever the format (the reference path).
     UsageError for an unsupported suffix or a missing file.
     """
@@ -71,11 +48,14 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
     if not path.is_file():
         raise UsageError(f"{path}: no such log file")
     check_content(path, suffix)              # another format under this suffix: one line, not a parse
-    if python_can or suffix not in VECTORISED or _rotated(path):
-        if follow is not None:
+    rotated = _rotated(path)
+    if follow is not None:
+        if suffix not in FOLLOWABLE or rotated or python_can:
             raise UsageError(f"{path}: --follow reads .blf and .log logs only, not a rotated set")
+        return VECTORISED[suffix](path, follow=follow)
+    if python_can or suffix not in VECTORISED or rotated:
         return MessageBlocks(path)
-    return VECTORISED[suffix](path, follow=follow)
+    return VECTORISED[suffix](path)
 
 
 def _rotated(path: Path) -> bool:

@@ -280,15 +280,15 @@ def _read_one(path: Path) -> Iterator[can.Message]:
     count = 0
     last_time_s = None
     failure = None
-    library_errors = _LibraryErrors()
-    with _quiet_finalizers():
+    library_errors = LibraryErrors()
+    with quiet_reader_finalizers():
         try:
             reader = can.LogReader(path)
         except OSError as exc:
             library_errors.close()
             raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
         except Exception as exc:  # any failure of a third-party parser means a corrupt log
-            failure = _describe(exc)
+            failure = describe_error(exc)
         if failure is not None and suffix == ".mf4":
             gc.collect()            # asammdf's half-built reader's finalizer runs here, silenced
     if failure is not None:
@@ -307,14 +307,14 @@ def _read_one(path: Path) -> Iterator[can.Message]:
                     yield pending
                     count, last_time_s = count + 1, pending.timestamp
                 also = f"; the file's {tail_problem}" if tail_problem else ""
-                raise LogReadError(count, last_time_s, _describe(exc) + also) from None
+                raise LogReadError(count, last_time_s, describe_error(exc) + also) from None
             if pending is not None:
                 yield pending
                 count, last_time_s = count + 1, pending.timestamp
             pending = msg
     finally:
         library_errors.close()
-        with _quiet_finalizers():
+        with quiet_reader_finalizers():
             reader.stop()
     if pending is not None and library_errors.first:
         yield pending
@@ -330,7 +330,7 @@ def _read_one(path: Path) -> Iterator[can.Message]:
         raise LogReadError(count, last_time_s, tail_problem)
 
 
-class _LibraryErrors(logging.Handler):
+class LibraryErrors(logging.Handler):
     """Errors a reader library logs instead of raising (asammdf on a damaged block), kept
     here instead of printed with a traceback by logging's last resort."""
 
@@ -359,7 +359,17 @@ class _LibraryErrors(logging.Handler):
 
 
 @contextlib.contextmanager
-def _quiet_finalizers():
+def library_errors_kept():
+    """A :class:`LibraryErrors` for the duration of the block (its ``first`` says what was logged)."""
+    errors = LibraryErrors()
+    try:
+        yield errors
+    finally:
+        errors.close()
+
+
+@contextlib.contextmanager
+def quiet_reader_finalizers():
     """Silence the "Exception ignored in ...__del__" of a reader library's half-built objects
     (asammdf's MDF4 on a truncated file) while the block runs; other objects keep the hook."""
     previous = sys.unraisablehook
@@ -376,7 +386,7 @@ def _quiet_finalizers():
         sys.unraisablehook = previous
 
 
-def _describe(exc: Exception) -> str:
+def describe_error(exc: Exception) -> str:
     text = str(exc).splitlines()[0] if str(exc) else ""
     if isinstance(exc, struct.error | UnicodeDecodeError):
         return f"unreadable record ({type(exc).__name__}: {text})"

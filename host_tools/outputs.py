@@ -13,7 +13,11 @@
   removed and the final paths are untouched;
 - an empty result never replaces an existing file: a zero-byte temporary is never
   committed, and over an existing file (or with ``mark_empty``) the commit refuses
-  with one line and exit status 1.
+  with one line and exit status 1;
+- an output may supersede other files (``add(..., replaces=...)``: the earlier parts of a
+  rotated log set under the same base name): they are removed when the output replaces
+  its path, just before (so a crash in between never leaves a mix of the two), and kept
+  whenever the output is not committed or is empty.
 """
 
 from __future__ import annotations
@@ -50,12 +54,15 @@ class OutputSet:
         self.inputs = [Path(p) for p in inputs if p is not None]
         self._temporary: dict[Path, Path] = {}   # final path -> temporary path
         self._empty: set[Path] = set()
+        self._replaces: dict[Path, list[Path]] = {}   # final path -> the files it supersedes
         self._staging: list[tuple[Path, Path]] = []  # (staging folder, final folder)
 
     # -- before the work ------------------------------------------------------------
-    def add(self, path: str | os.PathLike, flag: str = "-o", suffixes: tuple[str, ...] = ()) -> Path:
+    def add(self, path: str | os.PathLike, flag: str = "-o", suffixes: tuple[str, ...] = (),
+            replaces=()) -> Path:
         """Check one output path now and reserve its temporary; returns the final path.
 
+        ``replaces``: files the output supersedes (removed when it replaces its path).
         Raises UsageError (one line naming ``flag``) when the path cannot be written.
         """
         final = Path(path)
@@ -78,6 +85,7 @@ class OutputSet:
         os.close(fd)
         os.chmod(name, _file_mode(final))
         self._temporary[final] = Path(name)
+        self._replaces[final] = [Path(p) for p in replaces]
         return final
 
     def add_folder(self, folder: str | os.PathLike, flag: str = "--out") -> Path:
@@ -113,7 +121,15 @@ class OutputSet:
         final = Path(path)
         tmp = self._temporary.pop(final, None)
         if tmp is not None:
-            os.replace(tmp, final)
+            self._replace(tmp, final)
+
+    def _replace(self, tmp: Path, final: Path) -> None:
+        for superseded in self._replaces.pop(final, ()):
+            try:
+                superseded.unlink()
+            except FileNotFoundError:
+                pass
+        os.replace(tmp, final)
 
     def mark_empty(self, path: str | os.PathLike) -> None:
         """The result for ``path`` holds nothing: it must not replace an existing file."""
@@ -127,12 +143,14 @@ class OutputSet:
                     if p.is_file()]
         for final, tmp in pending:
             written = tmp.exists() and tmp.stat().st_size > 0
-            if (not written or final in self._empty) and final.exists():
+            earlier = [p for p in [final, *self._replaces.get(final, ())] if p.exists()]
+            if (not written or final in self._empty) and earlier:
                 self.discard()
-                raise CommandError(f"{final}: the result is empty; the earlier file is kept")
+                kept = "file is" if earlier == [final] else f"files ({len(earlier)}) are"
+                raise CommandError(f"{final}: the result is empty; the earlier {kept} kept")
         for final, tmp in pending:
             if tmp.exists() and tmp.stat().st_size > 0:
-                os.replace(tmp, final)
+                self._replace(tmp, final)
         self._temporary.clear()
         self.discard()
 

@@ -45,6 +45,7 @@ flushed to the operating system at least every ``flush_interval_s``):
 from __future__ import annotations
 
 import contextlib
+import errno
 import gc
 import logging
 import os
@@ -68,7 +69,7 @@ from host_tools.canbus.formats import (
     read_suffix,
 )
 from host_tools.canbus.frames import LogReadError
-from host_tools.canbus.rotated import SetStream, check_log
+from host_tools.canbus.rotated import SetStream, check_log, part_name
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
 
@@ -92,24 +93,39 @@ def parse_rotation(text: str) -> tuple[str, float]:
         raise UsageError(f"--rotate {text!r}: a size (10MB, 500kB, 2MiB) or a time (30s, 10m, 1h)") from None
 
 
-class TimedRotatingLogger(SizedRotatingLogger):
-    """python-can's rotating logger, rolled over every ``interval_s`` of the frames' timestamps
-    (the size limit off); names and formats as ``SizedRotatingLogger``'s."""
+class RotatingLogger(SizedRotatingLogger):
+    """python-can's rotating logger, rolled over after ``max_bytes`` of file or every
+    ``interval_s`` of the frames' timestamps, never before a file holds a frame (so no part is
+    empty: python-can would roll a 1-byte limit over on the header alone).
 
-    def __init__(self, base_filename, interval_s: float, **kwargs):
-        super().__init__(base_filename, max_bytes=0, **kwargs)
+    ``name``: the set's final base name, after which parts are named (``rotated.part_name``:
+    python-can's names, the whole stem kept) while the first file is still written under a
+    temporary ``base_filename`` (``LogRecorder`` moves the logger onto ``name`` at the first frame).
+    """
+
+    def __init__(self, base_filename, name, max_bytes: int = 0, interval_s: float | None = None):
+        super().__init__(base_filename, max_bytes=max_bytes)
         self.interval_s = interval_s
-        self._opened_s: float | None = None
+        self.namer = lambda default: part_name(name, default)
+        self._opened_s: float | None = None     # the first frame's time in the current file
+        self._frames_in_file = 0
 
     def should_rollover(self, msg: can.Message) -> bool:
-        if self._opened_s is None:
-            self._opened_s = msg.timestamp
+        if not self._frames_in_file:
+            return False
+        if self.interval_s is None:
+            return super().should_rollover(msg)
         return msg.timestamp - self._opened_s >= self.interval_s
+
+    def on_message_received(self, msg: can.Message) -> None:
+        super().on_message_received(msg)
+        if not self._frames_in_file:
+            self._opened_s = msg.timestamp
+        self._frames_in_file += 1
 
     def do_rollover(self) -> None:
         super().do_rollover()
-        self._opened_s = None
-
+        self._frames_in_file = 0
 
 
 class LogRecorder(can.Listener):
@@ -118,6 +134,13 @@ class LogRecorder(can.Listener):
     Frames are written as they arrive; a background thread flushes the writer at
     least every ``flush_interval_s`` seconds. Safe to use from a ``can.Notifier``:
     ``on_error`` keeps the notifier alive and remembers the error in ``errors``.
+    A failed write (a full disk, a file-size limit) ends the recording: ``write_error``
+    holds it, later frames are dropped, the log keeps what was written before.
+
+    ``name``: the log's final path when ``path`` is a temporary; ``on_first_frame`` is then
+    called after the first frame is written and must move ``path`` to ``name`` (a rotating
+    recorder goes on, and rotates, under ``name``). ``rotate``: ("size", bytes) or ("time", s),
+    python-can's rotating logger (:class:`RotatingLogger`).
     """
 
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0, on_first_frame=None,
@@ -132,33 +155,65 @@ class LogRecorder(can.Listener):
         try:
             if rotate is None:
                 self._writer = can.Logger(self.path)
-            elif rotate[0] == "size":
-                self._writer = SizedRotatingLogger(self.path, max_bytes=int(rotate[1]))
             else:
-                self._writer = TimedRotatingLogger(self.path, interval_s=rotate[1])
+                size, interval = (int(rotate[1]), None) if rotate[0] == "size" else (0, rotate[1])
+                self._writer = RotatingLogger(self.path, self.name, max_bytes=size, interval_s=interval)
         except OSError as exc:
             raise UsageError(f"{self.path}: cannot write the log: {exc.strerror or exc}") from None
         except (ImportError, NotImplementedError) as exc:  # python-can's mf4 writer without a working asammdf
             raise UsageError(f"{self.path}: python-can cannot write {self.suffix} here: {exc}") from None
         self.frames_written = 0
         self.errors: list[BaseException] = []
+        self.write_error: OSError | None = None
         self._lock = threading.Lock()
         self._stopped = False
+        self._stamped = None       # the BLF writer whose header has its start time
         self._stop_flushing = threading.Event()
         self._flush_interval_s = flush_interval_s
-        self._flush_writer()  # the file header is in the file before the first frame
+        self._guarded(self._flush_writer)  # the file header is in the file before the first frame
         self._flusher = threading.Thread(target=self._flush_loop, name=f"flush {self.path.name}", daemon=True)
         self._flusher.start()
 
+    @property
+    def current(self):
+        """The python-can writer of the file being written."""
+        return self._writer.writer if isinstance(self._writer, BaseRotatingLogger) else self._writer
+
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
-            if self._stopped:
+            if self._stopped or self.write_error is not None:
                 return
-            self._writer.on_message_received(msg)
+            if not self._guarded(self._write, msg):
+                return
             self.frames_written += 1
             if self._on_first_frame is not None:
                 first, self._on_first_frame = self._on_first_frame, None
                 first()
+                if isinstance(self._writer, RotatingLogger):
+                    self._writer.base_filename = os.path.abspath(self.name)   # rotate under the final name
+
+    def _write(self, msg: can.Message) -> None:
+        self._writer.on_message_received(msg)
+        writer = self.current
+        if isinstance(writer, BLFWriter) and writer is not self._stamped:
+            # python-can writes the BLF header's start time only at stop(); a reader of the file
+            # in progress (decode --follow, a killed recorder's log) needs it to give the frames
+            # the times they will have once the file is closed
+            self._stamped = writer
+            end = writer.file.tell()
+            writer.file.seek(0)
+            writer._write_header(end)  # noqa: SLF001 - python-can's own header writer
+            writer.file.seek(end)
+
+    def _guarded(self, action, *args) -> bool:
+        """Run a write; a failed one (OSError: disk full, file-size limit) ends the recording."""
+        try:
+            action(*args)
+            return True
+        except OSError as exc:
+            if self.write_error is None:
+                self.write_error = exc
+            return False
 
     def on_error(self, exc: Exception) -> None:
         """Called by the Notifier when a bus or listener raised: keep recording, remember it."""
@@ -171,14 +226,17 @@ class LogRecorder(can.Listener):
         (a process killed after the OS has the data loses nothing; fsync guards power loss).
         """
         with self._lock:
-            if self._stopped:
+            if self._stopped or self.write_error is not None:
                 return
-            fd = self._flush_writer()
-        if fd is not None:
+            fds: list[int | None] = []
+            if not self._guarded(lambda: fds.append(self._flush_writer())):
+                return
+        if fds[0] is not None:
             try:
-                os.fsync(fd)
-            except OSError:  # closed by a concurrent stop(), which has flushed everything itself
-                pass
+                os.fsync(fds[0])
+            except OSError as exc:
+                if exc.errno != errno.EBADF and self.write_error is None:   # EBADF: closed by a
+                    self.write_error = exc       # concurrent stop(), which has flushed everything itself
 
     @property
     def rotations(self) -> int:
@@ -187,7 +245,7 @@ class LogRecorder(can.Listener):
 
     def _flush_writer(self) -> int | None:
         """Write the writer's buffers to the OS; the file descriptor to fsync, if any."""
-        writer = self._writer.writer if isinstance(self._writer, BaseRotatingLogger) else self._writer
+        writer = self.current
         if isinstance(writer, BLFWriter):
             writer._flush()  # writes the pending frames as one complete container
         file = getattr(writer, "file", None)
@@ -209,13 +267,28 @@ class LogRecorder(can.Listener):
             if self._stopped:
                 return
             self._stopped = True
-            self._writer.stop()
+            if not self._guarded(self._writer.stop):
+                _close_quietly(self.current)
 
     def __enter__(self) -> LogRecorder:
         return self
 
     def __exit__(self, *exc_info) -> None:
         self.stop()
+
+
+def _close_quietly(writer) -> None:
+    """Close a writer whose last write failed (its buffer cannot be written either)."""
+    file = getattr(writer, "file", None)
+    if file is None:
+        return
+    try:
+        file.close()
+    except OSError:
+        try:
+            os.close(file.fileno())
+        except (OSError, ValueError):
+            pass
 
 
 def _blf_tail_problem(path: Path) -> str | None:

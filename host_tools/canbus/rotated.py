@@ -115,15 +115,23 @@ def set_files(path: str | Path) -> tuple[list[Path], str | None]:
 def check_log(path: str | Path) -> tuple[list[Path], str | None]:
     """``set_files`` of a log about to be read, after the checks every reader makes first:
     the suffix is a format python-can reads, the file exists, and no file of the set holds
-    another format than the suffix says. UsageError (one line) otherwise."""
+    another format than the suffix says. UsageError (one line) otherwise.
+
+    A set whose base file is missing while its parts are there (a recorder killed between
+    renaming the base and starting the next one, or a base removed) is read up to its last
+    part, and the missing base is the problem that ends the stream.
+    """
     path = Path(path)
     suffix = read_suffix(path)
     if not path.is_file():
-        parts = earlier_parts(path) if path.parent.is_dir() else []
-        hint = (f" (its rotated parts are there, e.g. {parts[-1].name}: give one by name to read it alone)"
-                if parts else "")
-        raise UsageError(f"{path}: no such log file{hint}")
-    files, problem = set_files(path)
+        if not (path.parent.is_dir() and earlier_parts(path)) or path.exists():
+            raise UsageError(f"{path}: no such log file")
+        files, problem = set_files(path)
+        files = [f for f in files if f != path]
+        problem = problem or (f"{path.name}, the set's last file, is missing (a recorder killed as it "
+                              f"rotated, or the file removed): read up to {files[-1].name}")
+    else:
+        files, problem = set_files(path)
     for file in files:
         check_content(file, suffix)   # another format under this suffix: one line, not a parse
     return files, problem

@@ -11,7 +11,7 @@ import can
 
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
 from host_tools.canbus.logs import LogRecorder, log_suffix, parse_rotation
-from host_tools.canbus.rotated import log_set
+from host_tools.canbus.rotated import earlier_parts, log_set
 from host_tools.durations import duration_arg
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.outputs import OutputSet
@@ -54,8 +54,9 @@ def _rotation(text: str):
 def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> str:
     """Feed every frame of ``bus`` to ``recorder`` for ``duration_s`` (None: until Ctrl-C).
 
-    Returns how it ended: "done", "interrupted" (Ctrl-C or SIGTERM) or "bus failed"
-    (the bus raised while receiving; ``recorder.errors`` holds why).
+    Returns how it ended: "done", "interrupted" (Ctrl-C or SIGTERM), "bus failed" (the bus
+    raised while receiving; ``recorder.errors`` holds why) or "write failed" (the log could not
+    be written: ``recorder.write_error``).
     """
     notifier = can.Notifier(bus, [recorder], timeout=0.05)
     tick = threading.Event()
@@ -65,6 +66,8 @@ def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> 
             until = "Ctrl-C or SIGTERM" if duration_s is None else f"{duration_s:g} s, Ctrl-C or SIGTERM"
             print(f"recording to {recorder.name} until {until}", flush=True)
             while end is None or time.monotonic() < end:
+                if recorder.write_error is not None:
+                    return "write failed"
                 if recorder.errors:
                     return "bus failed"
                 tick.wait(0.5 if end is None else max(0.0, min(0.5, end - time.monotonic())))
@@ -77,35 +80,29 @@ def record(bus: can.BusABC, recorder: LogRecorder, duration_s: float | None) -> 
 
 def run(args) -> int:
     log_suffix(args.output)
-    if args.rotate:
-        # python-can's rotating logger renames the file it writes as it goes, so the set is
-        # written under the log's own name (it cannot be committed as one file)
+    with OutputSet() as outputs:
+        # the log (and, rotated, the set) replaces an earlier log of that name, and the earlier
+        # set's rotated parts, from its first frame on; until then they are untouched
+        outputs.add(args.output, "-o", replaces=earlier_parts(args.output))
         bus = open_bus(args)
         try:
-            recorder = LogRecorder(args.output, rotate=args.rotate)
+            recorder = LogRecorder(outputs.temporary(args.output), name=args.output, rotate=args.rotate,
+                                   on_first_frame=lambda: outputs.commit_now(args.output))
             started = time.monotonic()
             ended = record(bus, recorder, args.duration)
         finally:
             close_bus(bus)
-    else:
-        with OutputSet() as outputs:
-            outputs.add(args.output, "-o")
-            bus = open_bus(args)
-            try:
-                # the log replaces an earlier one from its first frame on (crash-safe under its own name)
-                recorder = LogRecorder(outputs.temporary(args.output), name=args.output,
-                                       on_first_frame=lambda: outputs.commit_now(args.output))
-                started = time.monotonic()
-                ended = record(bus, recorder, args.duration)
-            finally:
-                close_bus(bus)
-            if not recorder.frames_written:
-                outputs.mark_empty(args.output)
+        if not recorder.frames_written:
+            outputs.mark_empty(args.output)
     print(f"recorded {recorder.frames_written} frames in {time.monotonic() - started:.1f} s to {args.output}"
           + ("" if ended == "done" else f" ({ended})"))
     if recorder.rotations:
         print(f"rotated {recorder.rotations} times: {len(log_set(args.output))} files, read as one stream "
               f"when given {args.output}")
+    if ended == "write failed":
+        error = recorder.write_error
+        raise CommandError(f"cannot write {args.output}: {error.strerror or error}; recording stopped, "
+                           f"the frames written up to then are kept")
     if ended == "bus failed":
         first = recorder.errors[0]
         raise CommandError(f"the bus failed while recording ({type(first).__name__}: {first}); "

@@ -8,6 +8,7 @@ from pathlib import Path
 from host_tools.arguments import number
 from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
 from host_tools.canbus.logs import LogRecorder, log_suffix
+from host_tools.canbus.rotated import earlier_parts
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.device.link import IDENTITY_TIMEOUT_S, DeviceLink
 from host_tools.device.session import DeviceSession
@@ -60,7 +61,7 @@ def run(args) -> int:
     sequence_id, motions = resolve_sequence(args.sequence, db)   # before anything is opened or sent
     log_suffix(args.output)
     outputs = OutputSet(inputs=[args.dbc])
-    outputs.add(args.output, "-o")
+    outputs.add(args.output, "-o", replaces=earlier_parts(args.output))   # a set's parts: not read with it
     try:
         return _run(args, db, sequence_id, motions, outputs)
     finally:
@@ -93,6 +94,9 @@ def _run(args, db, sequence_id: int, motions, outputs: OutputSet) -> int:
         link.close()
         recorder.stop()
         close_bus(bus)
+    if recorder.write_error is not None and failure is None:
+        error = recorder.write_error
+        failure = CommandError(f"cannot write {args.output}: {error.strerror or error}; the log stopped there")
     if session.started:
         _print_summary(session, stats, recorder)
     if failure is not None:

@@ -3,6 +3,11 @@ two recordings, mixed formats, a set whose base is gone. Read through decode, in
 each keeps the promise (exit 0/1/2, one line, no traceback) and says which file broke the set;
 everything before the break is decoded."""
 
+import re
+import resource
+import signal
+import subprocess
+import sys
 import time
 
 import can
@@ -12,7 +17,7 @@ import pytest
 from host_tools.canbus.logs import LogRecorder
 from host_tools.canbus.rotated import log_set
 from tests.helpers.synth_frames import imu_stream
-from tests.hostile.harness import assert_promise, run_host
+from tests.hostile.harness import REPO, assert_promise, run_host
 
 SAMPLES = 2000
 
@@ -108,13 +113,22 @@ def test_a_part_of_another_format_is_refused_in_one_line_and_named(tmp_path):
     assert f"{converted.name} is there, another format" in result.err
 
 
-def test_a_set_without_its_base_file_names_a_part_to_read(tmp_path):
+def test_a_set_without_its_base_file_is_read_up_to_its_last_part(tmp_path):
+    """What a recorder killed between renaming the base and opening the next one leaves."""
     base, files = _set(tmp_path)
+    per_file = _samples_per_file(files)
     base.unlink()
-    for command in (["decode", base, "-o", tmp_path / "d.npz"], ["inspect", base]):
-        result = run_host(command)
-        assert_promise(result, (2,))
-        assert "no such log file" in result.err and files[-2].name in result.err
+    result = _decode(base, tmp_path)
+    assert result.status == 1 and f"{base.name}, the set's last file, is missing" in result.err
+    assert f"read up to {files[-2].name}" in result.err
+    assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size == sum(per_file[:-1])
+    result = run_host(["inspect", base])
+    assert_promise(result, (1,))
+    for part in files[:-1]:
+        part.unlink()
+    result = run_host(["decode", base, "-o", tmp_path / "e.npz"])
+    assert_promise(result, (2,))
+    assert "no such log file" in result.err
 
 
 def test_inspect_and_nav_read_a_broken_set_as_decode_does(tmp_path):
@@ -123,3 +137,111 @@ def test_inspect_and_nav_read_a_broken_set_as_decode_does(tmp_path):
     result = run_host(["inspect", base])
     assert_promise(result, (1,))
     assert "part #002 of the set is missing" in result.out + result.err
+
+
+# -- recording: signals and write errors, the recorder as a process ----------------------------
+
+SENDER = """
+import sys, time
+import can
+from tests.helpers.synth_frames import imu_stream
+bus = can.Bus(interface="remote", channel=sys.argv[1])
+print("sending", flush=True)
+frames = list(imu_stream(int(sys.argv[2]), "classic", t0=time.time()))
+for i in range(0, len(frames), 50):
+    for msg in frames[i: i + 50]:
+        bus.send(msg)
+    time.sleep(0.02)
+bus.shutdown()
+"""
+
+
+def _recording(processes, tmp_path, log, *extra, samples=4000, preexec_fn=None):
+    """A rotating recorder process on a python-can-remote bus, a sender feeding it imu frames."""
+    from tests.helpers.processes import RINS_HOST, start_server, wait_line
+
+    url, _ = start_server(processes)
+    rec = processes([*RINS_HOST, "record", "-i", "remote", "-c", url, "-o", str(log), *extra],
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn,
+                    cwd=REPO)
+    wait_line(rec, "recording to")
+    sender = processes([sys.executable, "-c", SENDER, url, str(samples)], stdout=subprocess.PIPE, text=True,
+                       cwd=REPO)
+    return rec, sender
+
+
+def _wait_parts(log, n, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    while len(log_set(log)) < n + 1:
+        assert time.monotonic() < deadline, f"fewer than {n} rotations of {log} in {timeout_s} s"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT"])
+def test_a_recording_stopped_by_a_signal_keeps_every_file_whole(processes, tmp_path, how):
+    log = tmp_path / "sig.blf"
+    rec, _ = _recording(processes, tmp_path, log, "--rotate", "20kB")
+    _wait_parts(log, 3)
+    rec.send_signal(getattr(signal, how))
+    out, err = rec.communicate(timeout=60)
+    assert rec.returncode == 130 and "Traceback" not in err, err
+    recorded = int(re.search(r"recorded (\d+) frames", out).group(1))
+    for part in log_set(log):   # every file ends whole: python-can's own reader reads each to its end
+        assert len(list(can.LogReader(part))) > 0
+    result = _decode(log, tmp_path)
+    assert result.status == 0, result.describe()
+    assert f"{recorded} frames" in result.out
+
+
+def test_a_killed_recorder_leaves_every_rotated_part_whole(processes, tmp_path):
+    log = tmp_path / "kill.log"
+    rec, _ = _recording(processes, tmp_path, log, "--rotate", "20kB")
+    _wait_parts(log, 3)
+    rec.kill()
+    rec.wait(timeout=30)
+    files = log_set(log)
+    for part in files[:-1]:
+        assert part.read_bytes().endswith(b"\n")
+        assert run_host(["decode", part, "-o", tmp_path / "p.npz"]).status == 0
+    result = _decode(log, tmp_path)
+    assert result.status in (0, 1)                      # the base file may end in a cut line
+    decoded = np.load(tmp_path / "d.npz")["imu_sample_counter"].size
+    assert decoded >= sum(_samples_per_file(files[:-1]))
+
+
+def test_a_file_size_limit_ends_the_recording_in_one_line_and_keeps_what_was_written(processes, tmp_path):
+    """RLIMIT_FSIZE (a disk full, as the writer sees it: EFBIG on write) while the base file grows."""
+    limit = 60_000
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    log = tmp_path / "full.log"
+    rec, _ = _recording(processes, tmp_path, log, "--rotate", "1MB", preexec_fn=limited)
+    out, err = rec.communicate(timeout=120)
+    assert rec.returncode == 1, (out, err)
+    assert err.strip().splitlines() == [f"rins-host record: error: cannot write {log}: File too large; "
+                                        "recording stopped, the frames written up to then are kept"]
+    assert log.stat().st_size == limit
+    result = _decode(log, tmp_path)
+    assert result.status == 1 and "cut short" in result.err
+    assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size > 100
+
+
+def test_under_a_file_size_limit_a_rotated_recording_goes_on(processes, tmp_path):
+    """The same limit with --rotate below it: every file stays under it, nothing fails."""
+    limit = 60_000
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    log = tmp_path / "ok.log"
+    rec, sender = _recording(processes, tmp_path, log, "--rotate", "40kB", preexec_fn=limited, samples=3000)
+    sender.wait(timeout=120)
+    time.sleep(0.5)
+    rec.send_signal(signal.SIGTERM)
+    out, err = rec.communicate(timeout=60)
+    assert rec.returncode == 130 and err == "", err
+    assert len(log_set(log)) >= 4 and max(p.stat().st_size for p in log_set(log)) < limit
+    result = _decode(log, tmp_path)
+    assert result.status == 0 and np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 3000

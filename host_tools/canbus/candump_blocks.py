@@ -9,16 +9,23 @@ A line, as python-can's ``CanutilsLogWriter`` writes it and ``CanutilsLogReader`
                         ID#R[DLC]               remote frame (no data)
                         20000080#               error frame (CAN_ERR_FLAG | CAN_ERR_BUSERROR)
 
-The file is read in blocks of ``BLOCK_BYTES``, cut after the last newline, and every
-line of the usual shape above (printable ASCII, single spaces, a timestamp of plain
-digits with at most 15 significant digits, 3- or 8-digit hex ID, an even number of hex
-data digits) is parsed by numpy for the whole block at once. The timestamp is the
-integer of its digits divided by a power of ten: both are exact in binary64, so the
-quotient is correctly rounded, as ``float()`` is. Every other line (any other shape,
-CR line ends, non-ASCII bytes, odd values) is handed to python-can's own
-``CanutilsLogReader``, so such lines read exactly as python-can reads them; a line it
-rejects is skipped and recorded in ``damaged`` (issue 16: one bad line no longer ends
-the log). Blank lines are skipped, as python-can skips them.
+The file is read in blocks of ``BLOCK_BYTES``, cut after the last newline. The lines
+of a block are grouped by length; in a group, the first line gives a layout (where the
+spaces, the '#', the timestamp's dot are), and every line that has the same constant
+columns ('(', ')', spaces, channel, '#', '##', direction) and valid digits in the others
+is parsed at once, with fixed columns of an (n, length) byte array: hex and decimal
+digits two at a time through 65536-entry tables, the timestamp as the integer of its
+digits divided by a power of ten (both exact in binary64 when the integer is below
+2**53, so the quotient is correctly rounded, as ``float()`` is). Then the next layout of
+the group. A recording's lines have a handful of lengths, and one layout each, so a
+block is a few groups of whole array operations and no Python work per line. CR LF
+ends a line as LF does (python-can reads text with universal newlines).
+
+Every other line (any other shape, a stray CR, non-ASCII bytes, timestamps of more than
+18 digits or beyond 2**53 as an integer, lines longer than ``MAX_LINE``) is handed to
+python-can's own ``CanutilsLogReader``, so such lines read exactly as python-can reads
+them; a line it rejects is skipped and recorded in ``damaged`` (issue 16: one bad line
+no longer ends the log). Blank lines are skipped, as python-can skips them.
 
 A last line without its newline (a recorder killed, a file truncated) is never
 yielded: after every frame before it, :class:`~host_tools.canbus.frames.LogReadError`
@@ -30,6 +37,7 @@ from __future__ import annotations
 import io
 from collections.abc import Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,28 +45,30 @@ from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 
 BLOCK_BYTES = 8 << 20
-MAX_DIGITS = 15             # significant digits: their integer is exact in binary64 (< 2**53)
+MIN_LINE, MAX_LINE = 10, 255    # line lengths parsed here ("(0) c 123#" is the shortest); others: python-can's
+MAX_DIGITS = 18             # timestamp digits: their integer fits int64 (and is exact in binary64 below 2**53)
+EXACT = 2**53
 MAX_DATA_CHARS = 128        # 64 data bytes
 PAD = 256                   # zero bytes after a block, so that a line's row never runs past the end
-MAX_GROUPS = 64             # line layouts parsed per block (python-can reads the lines of any others)
+MAX_LAYOUTS = 256           # line layouts tried per block (python-can reads the lines of any others)
 CAN_ERR_FLAG, CAN_ERR_BUSERROR = 0x20000000, 0x00000080
 
-_HEX = np.full(256, 255, np.uint8)
-_HEX[np.frombuffer(b"0123456789", np.uint8)] = np.arange(10)
-_HEX[np.frombuffer(b"ABCDEF", np.uint8)] = np.arange(10, 16)
-_HEX[np.frombuffer(b"abcdef", np.uint8)] = np.arange(10, 16)
-_POW10 = 10.0 ** np.arange(23)       # exact powers of ten (up to 1e22)
-# two ASCII characters read as one little-endian uint16 -> their value (hex: 0..255, decimal:
-# 0..99), or _BAD when either is not a digit
-_BAD = 0xFFFF
+# ASCII characters -> their value, or a value with a high byte (0xFF00) when not a digit: one
+# character (_HEX1, _DEC1), or two read as one little-endian uint16 (_HEX2: 0..255, _DEC2: 0..99)
+_BAD = 0xFF00
+_HIGH_BYTES = {2: 0xFF00, 4: 0xFF00FF00, 8: 0xFF00FF00FF00FF00}   # the high bytes of 1, 2, 4 uint16 in a word
+_HEX1 = np.full(256, _BAD, np.uint16)
+_HEX1[np.frombuffer(b"0123456789ABCDEFabcdef", np.uint8)] = [*range(16), *range(10, 16)]
+_DEC1 = np.full(256, _BAD, np.uint16)
+_DEC1[np.frombuffer(b"0123456789", np.uint8)] = range(10)
 _first, _second = np.arange(65536) & 0xFF, np.arange(65536) >> 8
-_HEX2 = np.where((_HEX[_first] < 16) & (_HEX[_second] < 16),
-                 _HEX[_first].astype(np.uint16) * 16 + _HEX[_second], _BAD).astype(np.uint16)
-_DEC = (np.arange(256) - ord("0")).astype(np.int64)
-_DEC2 = np.where((_DEC[_first] >= 0) & (_DEC[_first] <= 9) & (_DEC[_second] >= 0) & (_DEC[_second] <= 9),
-                 _DEC[_first] * 10 + _DEC[_second], _BAD).astype(np.uint16)
+_HEX2 = np.where((_HEX1[_first] < 16) & (_HEX1[_second] < 16), _HEX1[_first] * 16 + _HEX1[_second], _BAD
+                 ).astype(np.uint16)
+_DEC2 = np.where((_DEC1[_first] < 10) & (_DEC1[_second] < 10), _DEC1[_first] * 10 + _DEC1[_second], _BAD
+                 ).astype(np.uint16)
 del _first, _second
-_SPACE, _HASH, _OPEN, _CLOSE, _DOT, _NL = (ord(c) for c in " #().\n")
+_POW10 = 10.0 ** np.arange(MAX_DIGITS + 1)       # exact powers of ten
+_HASH, _OPEN, _CLOSE, _NL, _CR = (ord(c) for c in "#()\n\r")
 
 
 class CandumpBlocks:
@@ -84,9 +94,9 @@ class CandumpBlocks:
         offset = 0          # file offset of buf[0]
         with self.path.open("rb") as f:
             while True:
-                if have + self.block_bytes + PAD > len(buf):   # a line longer than a block
+                if have > len(buf) // 2 - PAD:    # a line longer than half the buffer
                     buf.extend(bytes(len(buf)))
-                n = f.readinto(memoryview(buf)[have: have + self.block_bytes])
+                n = f.readinto(memoryview(buf)[have: len(buf) - PAD])
                 if not n:
                     if self.follow and self.follow.wait():
                         continue
@@ -112,21 +122,19 @@ class CandumpBlocks:
         """The frames of ``buf[:size]`` (whole lines, each ending in a newline; PAD zero bytes
         follow), in order."""
         padded = np.frombuffer(buf, np.uint8, count=size + PAD)
-        arr = padded[:size]
-        odd = np.flatnonzero(np.subtract(arr, 0x20, dtype=np.uint8) > 0x5E)   # outside ' '..'~', newlines too
-        newline = arr[odd] == _NL
-        ends = odd[newline]
-        starts = np.concatenate([[0], ends[:-1] + 1])
-        clean = np.ones(ends.size, bool)
-        if not newline.all():   # the line of each other odd byte: the newlines before it
-            clean[np.cumsum(newline)[~newline]] = False
-        parsed, ok = _parse(arr, padded, starts, ends, clean)
+        newlines = np.flatnonzero(padded[:size] == _NL)
+        starts = np.empty_like(newlines)
+        starts[:1] = 0
+        starts[1:] = newlines[:-1] + 1
+        # "\r\n" is one line end in python-can's text mode (universal newlines)
+        ends = newlines - ((padded[newlines - 1] == _CR) & (newlines > starts))
+        parsed, ok = _parse(padded, starts, ends - starts)
         odd = np.flatnonzero(~ok & (ends > starts))
         if odd.size == 0:
             return parsed
         pieces, order = [parsed], [np.flatnonzero(ok)]
         for i in odd.tolist():
-            messages = self._python_can(bytes(buf[starts[i]: ends[i] + 1]), offset + int(starts[i]))
+            messages = self._python_can(bytes(buf[starts[i]: newlines[i] + 1]), offset + int(starts[i]))
             if messages:
                 pieces.append(FrameBlock.from_messages(messages))
                 order.append(np.full(len(messages), i))
@@ -146,70 +154,164 @@ class CandumpBlocks:
             return []
 
 
-def _parse(arr: np.ndarray, padded: np.ndarray, starts: np.ndarray, ends: np.ndarray,
-           ok: np.ndarray) -> tuple[FrameBlock, np.ndarray]:
-    """The lines of the usual shape among those marked ``ok`` (printable ASCII), parsed:
-    (their frames, bool mask of the lines parsed); ``padded``: ``arr`` and PAD bytes after it.
+class _Layout(NamedTuple):
+    """Where the fields of one line shape are: columns of the first, second and third
+    space (``a3`` = the line length when there is no direction letter), of the '#' after
+    the ID and of the timestamp's '.' (-1: none); CAN FD ('##F'); remote ('R' data)."""
 
-    Lines are grouped by their layout (length, where the spaces and the '#' are, FD,
-    remote): within a group every field is at one column, so each is read for the whole
-    group with fixed slices of an (n, line length) array.
+    length: int
+    a1: int
+    a2: int
+    ah: int
+    a3: int
+    dot: int
+    fd: bool
+    remote: bool
+
+    @property
+    def data(self) -> int:
+        """Column of the first data character (after '#', or '##F')."""
+        return self.ah + (3 if self.fd else 1)
+
+
+def _layout(line: bytes) -> _Layout | None:
+    """The layout of one line (no newline), or None when it is not of the usual shape
+    (python-can's parser reads such a line)."""
+    n = len(line)
+    a1 = line.find(b" ")
+    a2 = line.find(b" ", a1 + 1)
+    if a1 < 3 or a2 < a1 + 2 or line[0] != _OPEN or line[a1 - 1] != _CLOSE:
+        return None
+    if not all(0x21 <= c <= 0x7E for c in line[a1 + 1: a2]):   # the channel: printable, no blank
+        return None
+    a3 = line.find(b" ", a2 + 1)
+    if a3 < 0:
+        a3 = n
+    elif a3 != n - 2 or line[-1] not in b"RrTt":   # " R" / " T" ends the line; anything else: python-can's
+        return None
+    ah = line.find(b"#", a2 + 1, a3)
+    if ah - a2 - 1 not in (3, 8):
+        return None
+    fd = ah + 1 < a3 and line[ah + 1] == _HASH
+    first = ah + (3 if fd else 1)
+    if first > a3:
+        return None
+    remote = first < a3 and line[first] in b"Rr"
+    if (a3 - first - 1 > 3) if remote else ((a3 - first) % 2 or a3 - first > MAX_DATA_CHARS):
+        return None
+    dot = line.find(b".", 1, a1 - 1)
+    whole, fraction = (a1 - 2, 0) if dot < 0 else (dot - 1, a1 - 2 - dot)
+    if not 1 <= whole + fraction <= MAX_DIGITS:
+        return None
+    return _Layout(n, a1, a2, ah, a3, dot, fd, remote)
+
+
+def _parse(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple[FrameBlock, np.ndarray]:
+    """The lines of the usual shape (``lengths`` without the line end), parsed: (their
+    frames in line order, bool mask of the lines parsed); ``padded``: the block and PAD
+    bytes after it.
+
+    Lines are grouped by length; within a group, the first line not yet parsed gives a
+    layout, and every line of the group that has it (the same constant columns, valid
+    digits in the others) is parsed at once with fixed slices of an (n, length) array;
+    then the next layout, until the group is done or ``MAX_LAYOUTS`` were tried.
     """
-    n_lines = starts.size
-    spaces = np.flatnonzero(arr == _SPACE)
-    if spaces.size == 0:
-        return FrameBlock.empty(), np.zeros(n_lines, bool)
-    spaces_before_end = np.searchsorted(spaces, ends)
-    first_space = np.concatenate([[0], spaces_before_end[:-1]])   # no space sits on a newline
-    count = spaces_before_end - first_space
-    first_space = np.minimum(first_space, spaces.size - 3 if spaces.size >= 3 else 0)
-    p1, p2 = spaces[first_space], spaces[np.minimum(first_space + 1, spaces.size - 1)]
-    p3 = np.where(count == 3, spaces[np.minimum(first_space + 2, spaces.size - 1)], ends)
-    # the first '#' ends the ID: 3 or 8 characters (checked to be hex digits by _parse_group)
-    h = np.where(padded[p2 + 4] == _HASH, p2 + 4, np.where(padded[p2 + 9] == _HASH, p2 + 9, p3))
-    id_len = h - p2 - 1
-    ok &= (((count == 2) | (count == 3)) & (p1 > starts) & (p2 > p1 + 1) & (p3 > p2 + 1) & (h < p3)
-           & ((id_len == 3) | (id_len == 8)) & (ends - starts < 256) & ((count == 2) | (ends == p3 + 2)))
-    is_fd = padded[h + 1] == _HASH
-    data_start = np.where(is_fd, h + 3, h + 1)
-    ok &= ~is_fd | (data_start <= p3)
-    first_data = padded[data_start]
-    remote = (data_start < p3) & ((first_data == ord("R")) | (first_data == ord("r")))
-    key = (((ends - starts) << 34) | ((p1 - starts) << 26) | ((p2 - starts) << 18) | ((h - starts) << 10)
-           | ((p3 - starts) << 2) | (is_fd << 1) | remote)
-    fields = [np.zeros(n_lines, np.float64), np.zeros(n_lines, np.uint32), np.zeros(n_lines, np.uint8),
-              np.zeros(n_lines, np.int64), np.zeros(n_lines, np.int64)]
-    n_bytes = np.where(ok & ~remote, (p3 - data_start) // 2, 0)
-    payload = np.zeros((n_lines, int(n_bytes.max()) if n_lines else 0), np.uint8)
-    todo = np.flatnonzero(ok)
-    groups = 0
-    while todo.size and groups < MAX_GROUPS:
-        k = key[todo[0]]
-        same = key[todo] == k
-        rows, todo = todo[same], todo[~same]
-        s = int(starts[rows[0]])
-        good, values, data = _parse_group(padded, starts[rows], int(ends[rows[0]]) - s, int(p1[rows[0]]) - s,
-                                          int(p2[rows[0]]) - s, int(h[rows[0]]) - s, int(p3[rows[0]]) - s,
-                                          bool(is_fd[rows[0]]), bool(remote[rows[0]]))
-        ok[rows] = good
-        for column, value in zip(fields, values):
+    n = starts.size
+    ok = np.zeros(n, bool)
+    key = np.where((lengths >= MIN_LINE) & (lengths <= MAX_LINE), lengths, 0).astype(np.uint16)
+    if n and (key == key[0]).all():       # one length (the usual block): no sort
+        groups = [np.arange(n)] if key[0] else []
+    else:
+        order = np.argsort(key, kind="stable")
+        groups = [g for g in np.split(order, np.flatnonzero(np.diff(key[order])) + 1) if g.size and key[g[0]]]
+    pieces: list[tuple[np.ndarray, tuple]] = []
+    tried = 0
+    for lines in groups:
+        length = int(lengths[lines[0]])
+        rows = _rows(padded, starts, lines, length + 8)   # 8 more: whole 8-byte words for _same_columns
+        todo = np.arange(lines.size)
+        while todo.size and tried < MAX_LAYOUTS:
+            tried += 1
+            sub = rows if todo.size == lines.size else rows[todo]
+            layout = _layout(sub[0, :length].tobytes())
+            mask, fields = _parse_group(sub, layout) if layout else (None, None)
+            if mask is not None and mask.any():
+                where = lines[todo] if mask.all() else lines[todo[mask]]
+                pieces.append((where, fields if mask.all() else tuple(f[mask] for f in fields)))
+                ok[where] = True
+                rest = ~mask
+            else:
+                rest = np.ones(todo.size, bool)
+            rest[0] = False        # the line that gave the layout: parsed, or python-can's
+            todo = todo[rest]
+    return _assemble(pieces, ok), ok
+
+
+def _rows(padded: np.ndarray, starts: np.ndarray, lines: np.ndarray, width: int) -> np.ndarray:
+    """(len(lines), width) bytes from each line's start: a view when the lines follow each
+    other evenly (the usual block), else a copy."""
+    first, count = int(starts[lines[0]]), lines.size
+    step = int(starts[lines[1]]) - first if count > 1 else width
+    if count == 1 or (lines[-1] - lines[0] == count - 1 and int(starts[lines[-1]]) - first == (count - 1) * step):
+        return np.lib.stride_tricks.as_strided(padded[first:], (count, width), (step, 1), writeable=False)
+    return np.lib.stride_tricks.sliding_window_view(padded, width)[starts[lines]]
+
+
+def _assemble(pieces: list[tuple[np.ndarray, tuple]], ok: np.ndarray) -> FrameBlock:
+    """One FrameBlock, in line order, of the pieces (line indices, fields) _parse_group gave."""
+    if not pieces:
+        return FrameBlock.empty()
+    if len(pieces) == 1 and pieces[0][0].size == ok.size:   # every line, in order
+        timestamp, can_id, flags, dlc, length, data = pieces[0][1]
+        return FrameBlock(timestamp, can_id, flags, dlc, length, data[:, : int(length.max())])
+    at = np.cumsum(ok) - 1
+    total = int(at[-1]) + 1
+    width = max(int(fields[4].max()) for _, fields in pieces)
+    out = (np.empty(total, np.float64), np.empty(total, np.uint32), np.empty(total, np.uint8),
+           np.empty(total, np.int64), np.empty(total, np.int64), np.zeros((total, width), np.uint8))
+    for lines, fields in pieces:
+        rows = at[lines]
+        if int(rows[-1]) - int(rows[0]) == rows.size - 1:    # a stretch of lines: slices, not indices
+            rows = slice(int(rows[0]), int(rows[-1]) + 1)
+        for column, value in zip(out[:5], fields[:5]):
             column[rows] = value
-        payload[rows, : data.shape[1]] = data
-        groups += 1
-    ok[todo] = False   # a file of too many layouts: python-can reads the rest of this block
-    keep = np.flatnonzero(ok)
-    length = fields[4][keep]
-    return FrameBlock(fields[0][keep], fields[1][keep], fields[2][keep], fields[3][keep], length,
-                      payload[keep, : int(length.max()) if keep.size else 0]), ok
+        data = fields[5][:, :width]
+        out[5][rows, : data.shape[1]] = data
+    return FrameBlock(*out)
 
 
-def _pairs(chars: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Rows of an even number of ASCII characters, two at a time through ``table``: (n, k/2) uint16."""
-    if chars.shape[1] == 0:
-        return np.zeros((len(chars), 0), np.uint16)
-    if chars.strides[1] != 1:
-        chars = np.ascontiguousarray(chars)
-    return table[chars.view("<u2")]
+def _same_columns(rows: np.ndarray, template: bytes, columns: list[int]) -> np.ndarray:
+    """Bool mask of the rows whose bytes at ``columns`` are those of ``template``, compared
+    8 bytes at a time (``rows``: at least 8 columns past the last one)."""
+    words = rows[:, : (rows.shape[1] // 8) * 8].view("<u8")
+    mask = np.zeros(words.shape[1] * 8, np.uint8)
+    mask[columns] = 0xFF
+    mask = mask.view("<u8")
+    expect = np.frombuffer(template.ljust(mask.size * 8, b"\0"), "<u8") & mask
+    good = np.ones(len(rows), bool)
+    for k in np.flatnonzero(mask).tolist():
+        good &= (words[:, k] & mask[k]) == expect[k]
+    return good
+
+
+def _word_or(values: np.ndarray) -> np.ndarray:
+    """Bitwise OR along each row of a C-contiguous (n, k) unsigned array, as few words as
+    possible at a time (numpy reduces short rows slowly)."""
+    row_bytes = values.shape[1] * values.itemsize
+    word = next(size for size in (8, 4, 2, 1) if row_bytes % size == 0 and size >= values.itemsize)
+    values = values.view(f"<u{word}")
+    acc = values[:, 0].copy()
+    for k in range(1, values.shape[1]):
+        acc |= values[:, k]
+    return acc
+
+
+def _pairs(chars: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of an even number (> 0) of ASCII characters, two at a time through ``table``:
+    ((n, k/2) uint16 values, bool mask of the rows where every pair is valid)."""
+    values = np.take(table, chars.view("<u2"))
+    bad = _word_or(values)
+    return values, (bad & bad.dtype.type(_HIGH_BYTES[bad.itemsize])) == 0
 
 
 def _decimal(digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -217,80 +319,73 @@ def _decimal(digits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     value = np.zeros(len(digits), np.int64)
     valid = np.ones(len(digits), bool)
     if digits.shape[1] % 2:
-        value = _DEC[digits[:, 0]]
-        valid = (value >= 0) & (value <= 9)
+        value = np.take(_DEC1, digits[:, 0]).astype(np.int64)
+        valid = value < 10
         digits = digits[:, 1:]
-    pairs = _pairs(digits, _DEC2)
-    valid &= (pairs != _BAD).all(axis=1)
-    for column in pairs.T:
-        value = value * 100 + column
+    if digits.shape[1]:
+        pairs, pairs_ok = _pairs(digits, _DEC2)
+        valid &= pairs_ok
+        for column in pairs.T:
+            value = value * 100 + column
     return value, valid
 
 
-def _parse_group(padded, starts, length, a1, a2, ah, a3, is_fd, remote):
-    """Lines of one layout (columns of the spaces a1..a3 and the '#' ah, line length):
-    (bool mask of those parsed, (timestamp, ID, flags, dlc, data length), data bytes)."""
-    if starts.size > 1 and (np.diff(starts) == length + 1).all():   # consecutive lines: a view, no copy
-        rows = np.lib.stride_tricks.as_strided(padded[int(starts[0]):], (starts.size, length), (length + 1, 1))
-    else:
-        rows = np.lib.stride_tricks.sliding_window_view(padded, length)[starts]
-    good = (rows[:, 0] == _OPEN) & (rows[:, a1 - 1] == _CLOSE)
-    # timestamp: digits, at most one dot (at the first line's column)
-    stamp = rows[:, 1: a1 - 1]
-    dots = np.flatnonzero(stamp[0] == _DOT)
-    dot = int(dots[0]) if dots.size else None
-    whole, fraction = (stamp, stamp[:, :0]) if dot is None else (stamp[:, :dot], stamp[:, dot + 1:])
-    if dot is not None:
-        good &= stamp[:, dot] == _DOT
-    if not 1 <= whole.shape[1] + fraction.shape[1] <= MAX_DIGITS:
-        good[:] = False
-        whole, fraction = whole[:, :1], fraction[:, :0]
+def _parse_group(rows: np.ndarray, layout: _Layout) -> tuple[np.ndarray, tuple]:
+    """Lines of one length and, where parsed, one layout (``rows``: their bytes, 8 more
+    columns after each): (bool mask of the lines parsed, (timestamp, ID, flags, dlc, data
+    length, data bytes)); the template is the first line."""
+    a1, a2, ah, a3, dot, first = layout.a1, layout.a2, layout.ah, layout.a3, layout.dot, layout.data
+    length = layout.length
+    constant = [0, a1 - 1, *range(a1, a2 + 1), ah] + ([dot] if dot >= 0 else []) + ([ah + 1] if layout.fd else [])
+    constant += [a3, length - 1] if a3 < length else []    # " R" / " T": the direction
+    good = _same_columns(rows, rows[0, :length].tobytes(), constant)
+    # timestamp: whole and fraction digits, their integer exact in binary64
+    whole, fraction = (rows[:, 1: a1 - 1], rows[:, :0]) if dot < 0 else (rows[:, 1:dot], rows[:, dot + 1: a1 - 1])
     (whole_value, whole_ok), (fraction_value, fraction_ok) = _decimal(whole), _decimal(fraction)
-    good &= whole_ok & fraction_ok
-    timestamp = (whole_value * 10 ** fraction.shape[1] + fraction_value).astype(np.float64) / _POW10[fraction.shape[1]]
+    scaled = whole_value * 10 ** fraction.shape[1] + fraction_value
+    good &= whole_ok & fraction_ok & (scaled < EXACT)
+    timestamp = scaled.astype(np.float64) / _POW10[fraction.shape[1]]
     # ID: 3 or 8 hex digits
     if ah - a2 - 1 == 3:
-        high = _HEX[rows[:, a2 + 1]].astype(np.int64)
-        low = _pairs(rows[:, a2 + 2: ah], _HEX2)[:, 0].astype(np.int64)
-        good &= (high < 16) & (low != _BAD)
-        can_id = high << 8 | low
+        high = np.take(_HEX1, rows[:, a2 + 1])
+        low, low_ok = _pairs(rows[:, a2 + 2: ah], _HEX2)
+        good &= (high < 16) & low_ok
+        can_id = (high.astype(np.uint32) << 8) | low[:, 0]
     else:
-        pairs = _pairs(rows[:, a2 + 1: ah], _HEX2).astype(np.int64)
-        good &= (pairs != _BAD).all(axis=1)
+        pairs, pairs_ok = _pairs(rows[:, a2 + 1: ah], _HEX2)
+        good &= pairs_ok
+        pairs = pairs.astype(np.uint32)
         can_id = pairs[:, 0] << 24 | pairs[:, 1] << 16 | pairs[:, 2] << 8 | pairs[:, 3]
     extended = ah - a2 - 1 == 8
-    error = extended & ((can_id & CAN_ERR_FLAG) != 0) & ((can_id & CAN_ERR_BUSERROR) != 0)
-    flags = np.full(len(rows), (EXTENDED if extended else 0), np.uint8)
-    if is_fd:
-        fd_flags = rows[:, ah + 2].astype(np.int64) - ord("0")
-        good &= (fd_flags >= 0) & (fd_flags <= 9)
-        flags |= FD | np.where(fd_flags & 1, BRS, 0).astype(np.uint8) | np.where(fd_flags & 2, ESI, 0).astype(np.uint8)
-    first = ah + (3 if is_fd else 1)
-    if remote:   # "R" then at most 3 decimal digits: the DLC
-        dlc_chars = rows[:, first + 1: a3].astype(np.int64) - ord("0")
-        good &= ((dlc_chars >= 0) & (dlc_chars <= 9)).all(axis=1) & (a3 - first - 1 <= 3)
-        dlc = dlc_chars @ (10 ** np.arange(dlc_chars.shape[1] - 1, -1, -1, dtype=np.int64))
+    flags = np.full(len(rows), EXTENDED if extended else 0, np.uint8)
+    if layout.fd:            # one decimal digit: bit 0 BRS, bit 1 ESI
+        fd_flags = np.subtract(rows[:, ah + 2], ord("0"), dtype=np.uint8)
+        good &= fd_flags <= 9
+        flags |= FD | (fd_flags & 1) * BRS | (fd_flags >> 1 & 1) * ESI
+    if layout.remote:        # "R" then at most 3 decimal digits: the DLC
+        dlc = np.zeros(len(rows), np.int64)
+        good &= (rows[:, first] | 0x20) == ord("r")
+        for k in range(first + 1, a3):
+            digit = np.subtract(rows[:, k], ord("0"), dtype=np.uint8)
+            good &= digit <= 9
+            dlc = dlc * 10 + digit
         flags |= REMOTE
         data = np.zeros((len(rows), 0), np.uint8)
     else:
-        if (a3 - first) % 2 or a3 - first > MAX_DATA_CHARS:
-            good[:] = False
-            data = np.zeros((len(rows), 0), np.uint8)
-        else:
-            pairs = _pairs(rows[:, first: a3], _HEX2)
-            good &= (pairs != _BAD).all(axis=1)
+        if a3 > first:
+            pairs, pairs_ok = _pairs(rows[:, first: a3], _HEX2)
+            good &= pairs_ok
             data = pairs.astype(np.uint8)
+        else:
+            data = np.zeros((len(rows), 0), np.uint8)
         dlc = np.full(len(rows), data.shape[1], np.int64)
-    if a3 < length:   # the direction letter
-        letter = rows[:, a3 + 1]
-        good &= np.isin(letter, np.frombuffer(b"RrTt", np.uint8))
-        flags |= np.where((letter == ord("R")) | (letter == ord("r")), RX, 0).astype(np.uint8)
-    else:
+    if a3 == length or (rows[0, length - 1] | 0x20) == ord("r"):
         flags |= RX
     n_data = np.full(len(rows), data.shape[1], np.int64)
     # an error frame is python-can's Message(timestamp, is_error_frame=True): every other field a default
-    if error.any():
+    error = ((can_id & CAN_ERR_FLAG) != 0) & ((can_id & CAN_ERR_BUSERROR) != 0) if extended else None
+    if error is not None and error.any():
         flags = np.where(error, ERROR | EXTENDED | RX, flags).astype(np.uint8)
         can_id, dlc, n_data = np.where(error, 0, can_id), np.where(error, 0, dlc), np.where(error, 0, n_data)
         data = np.where(error[:, None], 0, data).astype(np.uint8)
-    return good, (timestamp, (can_id & 0x1FFFFFFF).astype(np.uint32), flags, dlc, n_data), data
+    return good, (timestamp, (can_id & 0x1FFFFFFF).astype(np.uint32), flags, dlc, n_data, data)

@@ -5,6 +5,7 @@ every kind of frame, containers split anywhere, cut files, damaged lines and con
 import io
 import struct
 import zlib
+from unittest import mock
 
 import can
 import numpy as np
@@ -104,6 +105,35 @@ def test_candump_reader_equals_python_can(tmp_path_factory, messages):
     _write_log(path, messages)
     reader = CandumpBlocks(path, block_bytes=97)   # blocks cut inside lines too
     assert_same(_read(reader), FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    assert reader.damaged == []
+    # every line python-can's writer writes is of the usual shape: numpy parses it, none is
+    # handed to python-can's per-line parser (epoch timestamps went there before, all of them)
+    with mock.patch.object(CandumpBlocks, "_python_can", side_effect=AssertionError("per-line parser")):
+        assert_same(_read(CandumpBlocks(path)), FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    crlf = path.with_suffix(".crlf.log")         # CR LF line ends: the same lines for python-can
+    crlf.write_bytes(path.read_bytes().replace(b"\n", b"\r\n"))
+    with mock.patch.object(CandumpBlocks, "_python_can", side_effect=AssertionError("per-line parser")):
+        assert_same(_read(CandumpBlocks(crlf, block_bytes=97)), FrameBlock.from_messages(can.CanutilsLogReader(crlf)))
+
+
+def test_timestamps_of_any_digit_count_read_as_python_can_reads_them(tmp_path):
+    """Whole and fraction digits of 0 to 18 (float() of the text, correctly rounded; beyond
+    2**53 or 18 digits python-can's parser reads the line), leading zeros, no dot."""
+    rng = np.random.default_rng(15)
+    lines = []
+    for _ in range(4000):
+        whole, fraction = (int(k) for k in rng.integers(0, 19, 2))
+        digits = "".join(map(str, rng.integers(0, 10, whole + fraction)))
+        if not digits:
+            continue
+        stamp = digits if rng.random() < 0.1 else f"{digits[:whole]}.{digits[whole:]}"
+        lines.append(f"({stamp}) can0 123#11 R\n")
+    path = tmp_path / "times.log"
+    path.write_text("".join(lines))
+    reader = CandumpBlocks(path, block_bytes=4096)
+    got = _read(reader)
+    assert_same(got, FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    assert got.timestamp_s.tolist() == [float(line[1: line.index(")")]) for line in lines]
     assert reader.damaged == []
 
 

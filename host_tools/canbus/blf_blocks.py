@@ -56,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from host_tools.canbus.follow import Follow
+from host_tools.canbus.prefetch import prefetch
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
@@ -69,6 +70,9 @@ CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], n
 RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
 FIELD_BYTES = 80           # every record field read lies within this many bytes of the object start
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together
+CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
+BLOCK_QUEUE = 2             # blocks parsed ahead of the caller
+_DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
 _LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
 
@@ -99,7 +103,8 @@ class BlfBlocks:
     """Iterate a .blf file as FrameBlocks (see the module docstring).
 
     ``follow``: wait for a file still being written (``Follow``); ``damaged``: the
-    skipped stretches, filled while iterating; ``frames``: frames yielded so far.
+    skipped stretches, filled while iterating; ``frames``: frames parsed so far (the
+    parse runs up to ``BLOCK_QUEUE`` blocks ahead of the caller).
     """
 
     def __init__(self, path: str | Path, follow: Follow | None = None, group_bytes: int = GROUP_BYTES):
@@ -114,12 +119,44 @@ class BlfBlocks:
         self._resync = False        # the next data starts after a damaged container
         self._pending: list[bytes] = []
         self._pending_at: list[int] = []   # file offset of each pending container
+        self._pending_bytes = 0
+
+    def __iter__(self) -> Iterator[FrameBlock]:
+        # three stages on their own threads: the file and zlib, the object stream, the caller
+        return prefetch(self._blocks(), BLOCK_QUEUE)
+
+    # -- the object stream: containers' data to FrameBlocks -------------------------
+    def _blocks(self) -> Iterator[FrameBlock]:
+        """The frames of the containers ``_containers`` reads, in groups of ``group_bytes``."""
+        problem = None
+        for kind, pos, payload in prefetch(self._containers(), CONTAINER_QUEUE):
+            if kind == _DATA:
+                self._pending.append(payload)
+                self._pending_at.append(pos)
+                self._pending_bytes += len(payload)
+                if self._pending_bytes >= self.group_bytes:
+                    yield from self._flush()
+            elif kind == _FLUSH:
+                yield from self._flush()
+            elif kind == _CUT:
+                problem = payload
+            else:                       # damage: what was read before it first, then start afresh
+                yield from self._flush()
+                self._damage(pos, kind, payload)
+                if kind == "container":
+                    self._tail, self._resync = b"", True
+        yield from self._flush()
+        if problem:
+            raise LogReadError(self.frames, self.last_time_s, problem)
 
     # -- the file: top-level objects ---------------------------------------------
-    def __iter__(self) -> Iterator[FrameBlock]:
+    def _containers(self) -> Iterator[tuple[str, int, bytes | str | None]]:
+        """The file's log containers, decompressed, as (``_DATA``, file offset, data), with
+        (``_FLUSH``, ...) where a followed file has no more data yet, ("container" or
+        "bytes", offset, reason) for a damaged stretch, (``_CUT``, offset, reason) last for a
+        file cut short."""
         with self.path.open("rb") as f:
             pos = self._read_header(f)
-            problem = None
             while True:
                 f.seek(pos)
                 base = f.read(OBJ_HEADER_BASE.size)
@@ -127,44 +164,41 @@ class BlfBlocks:
                     if (yield from self._wait()):
                         continue
                     if base:
-                        problem = f"BLF object header at byte {pos} cut short (recorder killed or file truncated)"
-                    break
+                        yield _CUT, pos, f"BLF object header at byte {pos} cut short (recorder killed or file " \
+                                         "truncated)"
+                    return
                 signature, _, _, obj_size, obj_type = OBJ_HEADER_BASE.unpack(base)
                 if signature != b"LOBJ" or obj_size < OBJ_HEADER_BASE.size:
                     found = self._next_container(f, pos + 1)
                     if found is None and (yield from self._wait()):
                         continue
-                    yield from self._flush()
-                    self._damage(pos, "bytes", f"no BLF object at byte {pos}; skipped "
-                                 + ("to the end of the file" if found is None else f"{found - pos} bytes"))
+                    yield "bytes", pos, (f"no BLF object at byte {pos}; skipped "
+                                         + ("to the end of the file" if found is None else f"{found - pos} bytes"))
                     if found is None:
-                        break
+                        return
                     pos = found
                     continue
                 # never more than the file holds (a damaged size field may say 4 GiB)
                 available = os.fstat(f.fileno()).st_size - pos - OBJ_HEADER_BASE.size
                 body = f.read(max(0, min(obj_size - OBJ_HEADER_BASE.size, available)))
-                if len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4:
-                    if (yield from self._wait()):
-                        continue
-                    problem = f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
+                cut = len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4
+                if cut and (yield from self._wait()):
+                    continue
                 if obj_type == LOG_CONTAINER:
-                    yield from self._container(pos, body, cut=problem is not None)
-                if problem:
-                    break
+                    yield from self._container(pos, body, cut)
+                if cut:
+                    yield _CUT, pos, f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
+                    return
                 if self.follow:
                     self.follow.grew()
                 pos += obj_size + obj_size % 4
-            yield from self._flush()
-        if problem:
-            raise LogReadError(self.frames, self.last_time_s, problem)
 
-    def _wait(self) -> Iterator[FrameBlock]:
-        """At the end of the data so far: following, yield what is pending and wait for more
-        (True: look again); else False."""
+    def _wait(self) -> Iterator[tuple[str, int, None]]:
+        """At the end of the data so far: following, have what is pending parsed and wait
+        for more (True: look again); else False."""
         if self.follow is None:
             return False
-        yield from self._flush()
+        yield _FLUSH, 0, None
         return self.follow.wait()
 
     def _read_header(self, f) -> int:
@@ -205,40 +239,31 @@ class BlfBlocks:
     def _damage(self, offset: int, what: str, reason: str) -> None:
         self.damaged.append(Damage(offset, self.frames, what, reason))
 
-    def _container(self, pos: int, body: bytes, cut: bool) -> Iterator[FrameBlock]:
+    @staticmethod
+    def _container(pos: int, body: bytes, cut: bool) -> Iterator[tuple[str, int, bytes | str]]:
+        """One log container's data (zlib releases the GIL: this runs beside the parse)."""
         if len(body) < 16:  # no room for the container header (python-can fails to unpack it)
             if not cut:
-                yield from self._flush()
-                self._damage(pos, "container", f"BLF container at byte {pos}: {len(body)}-byte container header")
-                self._tail, self._resync = b"", True
+                yield "container", pos, f"BLF container at byte {pos}: {len(body)}-byte container header"
             return
         method = int.from_bytes(body[:2], "little")
-        data = body[16:]
+        data = memoryview(body)[16:]
         if method == NO_COMPRESSION:
-            raw = data
+            yield _DATA, pos, data
         elif method == ZLIB_DEFLATE:
             try:
-                raw = zlib.decompressobj().decompress(data)
+                yield _DATA, pos, zlib.decompressobj().decompress(data)
             except zlib.error as exc:
-                yield from self._flush()
-                self._damage(pos, "container", f"BLF container at byte {pos}: zlib: {exc}")
-                self._tail, self._resync = b"", True
-                return
-        else:
-            return  # python-can warns "Unknown compression method" and skips it
-        self._pending.append(raw)
-        self._pending_at.append(pos)
-        if sum(map(len, self._pending)) >= self.group_bytes:
-            yield from self._flush()
+                yield "container", pos, f"BLF container at byte {pos}: zlib: {exc}"
+        # else python-can warns "Unknown compression method" and skips it
 
-    # -- the object stream ---------------------------------------------------------
     def _flush(self) -> Iterator[FrameBlock]:
         """Parse the pending containers' data (behind the carried tail) and yield its frames."""
         if not self._pending:
             return
         parts, at = self._pending, self._pending_at
-        self._pending, self._pending_at = [], []
-        buf = self._tail + b"".join(parts)
+        self._pending, self._pending_at, self._pending_bytes = [], [], 0
+        buf = b"".join([self._tail, *parts])
         ends = len(self._tail) + np.cumsum([len(p) for p in parts])
         arr = np.frombuffer(buf, np.uint8)
         start = 0
@@ -260,6 +285,7 @@ class BlfBlocks:
             self._tail, self._resync = b"", True
             if rest:
                 self._pending, self._pending_at = rest, at[k + 1:]
+                self._pending_bytes = sum(map(len, rest))
                 yield from self._flush()
             return
         self._tail = buf[stop:]
@@ -274,11 +300,11 @@ class BlfBlocks:
 
 def _candidates(arr: np.ndarray, start: int) -> np.ndarray:
     """Offsets (>= start) of every b"LOBJ" in ``arr``, sorted."""
-    n = arr.size
-    found = [np.flatnonzero(np.frombuffer(arr, "<u4", count=(n - k) // 4, offset=k) == _LOBJ_U32) * 4 + k
+    tail = arr[start:]
+    n = tail.size
+    found = [np.flatnonzero(np.frombuffer(tail, "<u4", count=(n - k) // 4, offset=k) == _LOBJ_U32) * 4 + k
              for k in range(4) if n - k >= 4]
-    at = np.sort(np.concatenate(found)) if found else np.empty(0, np.int64)
-    return at[at >= start].astype(np.int64)
+    return (np.sort(np.concatenate(found)) if found else np.empty(0, np.int64)).astype(np.int64) + start
 
 
 def _base_headers(arr: np.ndarray, c: np.ndarray):
@@ -392,7 +418,8 @@ def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, star
         # objects back to back at one size: a strided view of the buffer, no copy
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
         if (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
-            header_size, version, obj_size, obj_type, needed = (np.repeat(a, offsets.size) for a in _headers(rows[:1]))
+            header_size, version, obj_size, obj_type, needed = (np.broadcast_to(a, offsets.size)
+                                                                  for a in _headers(rows[:1]))
             if obj_type[0] in RECORD_BYTES and obj_type[0] != CAN_FD_MESSAGE_64 and version[0] in (1, 2) \
                     and needed[0] <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
@@ -417,10 +444,6 @@ def _records(rows, o, obj_type, version, obj_size, header_size, ends, start_s) -
     for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
         rel[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
     timestamp = rel + start_s
-    can_id = np.zeros(m, np.uint32)
-    flags = np.zeros(m, np.uint8)
-    dlc = np.zeros(m, np.int64)
-    length = np.zeros(m, np.int64)
     groups = []
     one_kind = obj_type.min() == obj_type.max() and version.min() == version.max()
     kinds = [obj_type[0]] if one_kind else np.unique(obj_type).tolist()
@@ -432,19 +455,37 @@ def _records(rows, o, obj_type, version, obj_size, header_size, ends, start_s) -
             d = 32 if v == 1 else 40
             groups.append((index, *_record_fields(t, group[:, d:], o[index], d, obj_size[index],
                                                   header_size[index], ends)))
-    for index, f_id, f_flags, f_dlc, f_length, _, _ in groups:
-        can_id[index], flags[index], dlc[index], length[index] = f_id, f_flags, f_dlc, f_length
-    payload = np.zeros((m, int(length.max())), np.uint8)
-    for index, _, _, _, f_length, data, avail in groups:
-        width = min(data.shape[1], payload.shape[1])
-        avail = np.minimum(avail, f_length)
-        if avail.size and avail.min() >= width:
-            payload[index, :width] = data[:, :width]
-        else:
-            payload[index, :width] = np.where(np.arange(width) < avail[:, None], data[:, :width], 0)
+    if one_kind:    # the fields as they come, no scatter
+        _, f_id, f_flags, dlc, length, data, avail = groups[0]
+        can_id, flags = np.asarray(f_id, np.uint32), np.array(f_flags, np.uint8)
+        dlc, length = np.asarray(dlc, np.int64), np.asarray(length, np.int64)
+        payload = _payload(data, length, avail)
+    else:
+        can_id = np.zeros(m, np.uint32)
+        flags = np.zeros(m, np.uint8)
+        dlc = np.zeros(m, np.int64)
+        length = np.zeros(m, np.int64)
+        for index, f_id, f_flags, f_dlc, f_length, _, _ in groups:
+            can_id[index], flags[index], dlc[index], length[index] = f_id, f_flags, f_dlc, f_length
+        payload = np.zeros((m, int(length.max())), np.uint8)
+        for index, _, _, _, f_length, data, avail in groups:
+            payload[index] = _payload(data, f_length, avail, payload.shape[1])
     ext = (can_id & np.uint32(CAN_MSG_EXT)) != 0
     flags |= ext.view(np.uint8) * EXTENDED
     return FrameBlock(timestamp, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, payload)
+
+
+def _payload(data: np.ndarray, length: np.ndarray, avail: np.ndarray, width: int | None = None) -> np.ndarray:
+    """(m, ``width``) bytes (default: the longest ``length``): row i's first min(avail, length)
+    bytes of ``data``, zeros after."""
+    width = (int(length.max()) if length.size else 0) if width is None else width
+    avail = np.minimum(avail, length)
+    have = min(data.shape[1], width)
+    if have == width and (avail.size == 0 or avail.min() >= width):
+        return np.ascontiguousarray(data[:, :width])
+    out = np.zeros((len(data), width), np.uint8)
+    out[:, :have] = np.where(np.arange(have) < avail[:, None], data[:, :have], 0)
+    return out
 
 
 def _fd_dlc(code: np.ndarray) -> np.ndarray:

@@ -173,35 +173,40 @@ def check_fast_writer(directory: Path, minutes: float) -> None:
     fast.unlink()
 
 
-def readers(minutes: float, directory: Path) -> dict[str, Path]:
+def _best_s(run, repeats: int):
+    """(best wall-clock seconds of ``repeats`` calls of ``run``, what the last call returned)."""
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = run()
+        best = min(best, time.perf_counter() - start)
+    return best, result
+
+
+def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     """python-can's reader alone, the vectorised reader alone, today's path and the vectorised
-    path end to end (file -> .npz), in one run on the same logs."""
+    path end to end (file -> .npz), in one run on the same logs, each the best of ``repeats``.
+    The last column is issue 15's ratio: the vectorised path file -> .npz against python-can's
+    reader alone (which builds the frames and decodes nothing)."""
     db = load_database()
-    print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process ({load()})")
+    print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process, best of "
+          f"{repeats} ({load()})")
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
-          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}")
+          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}")
     logs = {}
     for suffix in (".blf", ".log"):
         log = directory / f"e2e{suffix}"
         frames = write_log(log, minutes)
         logs[suffix] = log
-        start = time.perf_counter()
-        n = sum(1 for _ in can.LogReader(log))
-        python_can_s = time.perf_counter() - start
-        start = time.perf_counter()
-        m = sum(len(b) for b in open_log(log))
-        vector_s = time.perf_counter() - start
+        python_can_s, n = _best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
+        vector_s, m = _best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
         assert n == m == frames
-        start = time.perf_counter()
-        today = decode_log(log, directory / "today.npz", db, python_can=True)
-        today_s = time.perf_counter() - start
-        start = time.perf_counter()
-        vector = decode_log(log, directory / "vector.npz", db)
-        decode_s = time.perf_counter() - start
+        today_s, today = _best_s(lambda: decode_log(log, directory / "today.npz", db, python_can=True), repeats)
+        decode_s, vector = _best_s(lambda: decode_log(log, directory / "vector.npz", db), repeats)
         assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
         print(f"{suffix:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
               f"{python_can_s / vector_s:>6.1f}x{frames / today_s:>16,.0f}{frames / decode_s:>17,.0f}"
-              f"{today_s / decode_s:>6.1f}x")
+              f"{today_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x")
     return logs
 
 
@@ -307,7 +312,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_decode.") as tmp:
         if not args.memory_only:
             batch_vs_cantools(n_frames)
-            logs = readers(minutes, Path(tmp))
+            logs = readers(minutes, Path(tmp), repeats)
             processes(logs, Path(tmp), repeats)
             check_fast_writer(Path(tmp), 1)
         if not args.no_long:

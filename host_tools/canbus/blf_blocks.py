@@ -32,8 +32,12 @@ How it is fast: the containers of a group (``GROUP_BYTES`` of data) are decompre
 and joined; every ``LOBJ`` in the joined data is found with numpy, and when each one
 starts where the one before it ends (up to python-can's 4 padding bytes) that is the
 object chain, checked for all objects at once; the fields are then gathered with
-array indexing. Where the check fails (a payload that happens to hold ``LOBJ``, an
-odd object), the chain is walked object by object with python-can's rules.
+array indexing (a run of objects of one size and kind, python-can's writer with frames
+of one kind, as a strided view of the data, no search and no copy). Where the check
+fails (a payload that happens to hold ``LOBJ``, an odd object), the chain is walked
+object by object with python-can's rules. Three stages run on threads of their own
+(``canbus.prefetch``): the file and zlib, the object stream, and the caller (the
+decoder); zlib and numpy release the GIL, so on two cores they overlap.
 
 Damage (issue 16): a container zlib rejects, or whose object chain breaks, is skipped
 and recorded in ``damaged`` (the reader finds the first whole object of the next
@@ -50,14 +54,15 @@ import os
 import struct
 import zlib
 from collections.abc import Iterator
+from contextlib import closing
 from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.prefetch import prefetch
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
+from host_tools.canbus.prefetch import prefetch
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
 OBJ_HEADER_BASE = struct.Struct("<4sHHLL")             # signature, header size, version, size, type
@@ -129,22 +134,23 @@ class BlfBlocks:
     def _blocks(self) -> Iterator[FrameBlock]:
         """The frames of the containers ``_containers`` reads, in groups of ``group_bytes``."""
         problem = None
-        for kind, pos, payload in prefetch(self._containers(), CONTAINER_QUEUE):
-            if kind == _DATA:
-                self._pending.append(payload)
-                self._pending_at.append(pos)
-                self._pending_bytes += len(payload)
-                if self._pending_bytes >= self.group_bytes:
+        with closing(prefetch(self._containers(), CONTAINER_QUEUE)) as containers:
+            for kind, pos, payload in containers:
+                if kind == _DATA:
+                    self._pending.append(payload)
+                    self._pending_at.append(pos)
+                    self._pending_bytes += len(payload)
+                    if self._pending_bytes >= self.group_bytes:
+                        yield from self._flush()
+                elif kind == _FLUSH:
                     yield from self._flush()
-            elif kind == _FLUSH:
-                yield from self._flush()
-            elif kind == _CUT:
-                problem = payload
-            else:                       # damage: what was read before it first, then start afresh
-                yield from self._flush()
-                self._damage(pos, kind, payload)
-                if kind == "container":
-                    self._tail, self._resync = b"", True
+                elif kind == _CUT:
+                    problem = payload
+                else:                       # damage: what was read before it first, then start afresh
+                    yield from self._flush()
+                    self._damage(pos, kind, payload)
+                    if kind == "container":
+                        self._tail, self._resync = b"", True
         yield from self._flush()
         if problem:
             raise LogReadError(self.frames, self.last_time_s, problem)

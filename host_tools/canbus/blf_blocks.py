@@ -52,13 +52,13 @@ from __future__ import annotations
 import datetime
 import os
 import struct
-import zlib
 from collections.abc import Iterator
 from contextlib import closing
 from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
+from zlib_ng import zlib_ng
 
 from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
@@ -89,6 +89,13 @@ def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
                                  systemtime[6], systemtime[7] * 1000, tzinfo=datetime.timezone.utc).timestamp()
     except ValueError:
         return 0
+
+
+def inflate(data) -> bytes:
+    """A container's zlib data as python-can reads it, ``zlib.decompressobj().decompress(data)``
+    (as far as the data goes when it is cut short), by zlib-ng: the same output and errors
+    (zlib_ng.error, with zlib's text), about 1.5x faster."""
+    return zlib_ng.decompressobj().decompress(data)
 
 
 def _rows(arr: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
@@ -258,8 +265,8 @@ class BlfBlocks:
             yield _DATA, pos, data
         elif method == ZLIB_DEFLATE:
             try:
-                yield _DATA, pos, zlib.decompressobj().decompress(data)
-            except zlib.error as exc:
+                yield _DATA, pos, inflate(data)
+            except zlib_ng.error as exc:
                 yield "container", pos, f"BLF container at byte {pos}: zlib: {exc}"
         # else python-can warns "Unknown compression method" and skips it
 

@@ -64,11 +64,11 @@ from host_tools.canbus.formats import (
     ROTATING_SUFFIXES,
     TEXT_SUFFIXES,
     check_content,
-    log_set,
     log_suffix,
     read_suffix,
 )
 from host_tools.canbus.frames import LogReadError
+from host_tools.canbus.rotated import SetStream, check_log
 from host_tools.durations import parse_duration_s
 from host_tools.exceptions import UsageError
 
@@ -241,27 +241,23 @@ def _blf_tail_problem(path: Path) -> str | None:
     return None
 
 
-def read_log(path: str | Path) -> Iterator[can.Message]:
+def read_log(path: str | Path, whole_set: bool = True) -> Iterator[can.Message]:
     """Yield the frames of a log through python-can's LogReader, in file order; a rotated
-    log (``log_set``) is read as one stream, its parts in order.
+    log is read as one stream, its files in order (``rotated.SetStream``; ``whole_set=False``:
+    the file ``path`` alone).
 
     On a truncated or corrupt log it yields every frame it can read, then raises
     :class:`LogReadError` (frame index in the whole stream, time of the last good frame,
     reason). A missing file or an unsupported suffix raises UsageError.
     """
     path = Path(path)
-    read_suffix(path)
-    if not path.is_file():
+    if whole_set:
+        files, problem = check_log(path)
+    elif not path.is_file():
         raise UsageError(f"{path}: no such log file")
-    count = 0
-    for part in log_set(path):
-        try:
-            for msg in _read_one(part):
-                yield msg
-                count += 1
-        except LogReadError as exc:
-            where = f"{part.name}: " if part != path else ""
-            raise LogReadError(count, exc.time_s, where + exc.reason) from None
+    else:
+        files, problem = [path], None
+    yield from SetStream(path, files, problem, _read_one, lambda msg: (1, msg.timestamp, msg.timestamp))
 
 
 def _read_one(path: Path) -> Iterator[can.Message]:
@@ -280,15 +276,15 @@ def _read_one(path: Path) -> Iterator[can.Message]:
     count = 0
     last_time_s = None
     failure = None
-    library_errors = _LibraryErrors()
-    with _quiet_finalizers():
+    library_errors = LibraryErrors()
+    with quiet_reader_finalizers():
         try:
             reader = can.LogReader(path)
         except OSError as exc:
             library_errors.close()
             raise UsageError(f"{path}: cannot read the log: {exc.strerror or exc}") from None
         except Exception as exc:  # any failure of a third-party parser means a corrupt log
-            failure = _describe(exc)
+            failure = describe_error(exc)
         if failure is not None and suffix == ".mf4":
             gc.collect()            # asammdf's half-built reader's finalizer runs here, silenced
     if failure is not None:
@@ -307,14 +303,14 @@ def _read_one(path: Path) -> Iterator[can.Message]:
                     yield pending
                     count, last_time_s = count + 1, pending.timestamp
                 also = f"; the file's {tail_problem}" if tail_problem else ""
-                raise LogReadError(count, last_time_s, _describe(exc) + also) from None
+                raise LogReadError(count, last_time_s, describe_error(exc) + also) from None
             if pending is not None:
                 yield pending
                 count, last_time_s = count + 1, pending.timestamp
             pending = msg
     finally:
         library_errors.close()
-        with _quiet_finalizers():
+        with quiet_reader_finalizers():
             reader.stop()
     if pending is not None and library_errors.first:
         yield pending
@@ -330,7 +326,7 @@ def _read_one(path: Path) -> Iterator[can.Message]:
         raise LogReadError(count, last_time_s, tail_problem)
 
 
-class _LibraryErrors(logging.Handler):
+class LibraryErrors(logging.Handler):
     """Errors a reader library logs instead of raising (asammdf on a damaged block), kept
     here instead of printed with a traceback by logging's last resort."""
 
@@ -359,7 +355,17 @@ class _LibraryErrors(logging.Handler):
 
 
 @contextlib.contextmanager
-def _quiet_finalizers():
+def library_errors_kept():
+    """A :class:`LibraryErrors` for the duration of the block (its ``first`` says what was logged)."""
+    errors = LibraryErrors()
+    try:
+        yield errors
+    finally:
+        errors.close()
+
+
+@contextlib.contextmanager
+def quiet_reader_finalizers():
     """Silence the "Exception ignored in ...__del__" of a reader library's half-built objects
     (asammdf's MDF4 on a truncated file) while the block runs; other objects keep the hook."""
     previous = sys.unraisablehook
@@ -376,7 +382,7 @@ def _quiet_finalizers():
         sys.unraisablehook = previous
 
 
-def _describe(exc: Exception) -> str:
+def describe_error(exc: Exception) -> str:
     text = str(exc).splitlines()[0] if str(exc) else ""
     if isinstance(exc, struct.error | UnicodeDecodeError):
         return f"unreadable record ({type(exc).__name__}: {text})"

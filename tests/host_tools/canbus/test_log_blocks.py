@@ -5,6 +5,7 @@ every kind of frame, containers split anywhere, cut files, damaged lines and con
 import io
 import struct
 import zlib
+from unittest import mock
 
 import can
 import numpy as np
@@ -26,45 +27,7 @@ from host_tools.canbus.blocks import open_log
 from host_tools.canbus.candump_blocks import CandumpBlocks
 from host_tools.canbus.frames import FrameBlock, LogReadError, concatenate
 from host_tools.canbus.logs import read_log
-
-FD_LENGTHS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
-
-
-@st.composite
-def frames(draw, max_size=60):
-    """Random python-can messages: classic, extended, CAN FD with and without BRS/ESI,
-    remote, error frames, sent and received, timestamps stepping (sometimes back)."""
-    specs = draw(st.lists(st.tuples(
-        st.sampled_from(["classic", "extended", "fd", "remote", "error"]),
-        st.integers(0, 0x1FFFFFFF), st.binary(max_size=64), st.booleans(), st.booleans(),
-        st.floats(-0.001, 0.5, allow_nan=False), st.integers(0, 15)), min_size=1, max_size=max_size))
-    t = draw(st.sampled_from([0.0, 12.5, 1.7e9, 1797268352.368925]))
-    out = []
-    for kind, can_id, data, flag_a, flag_b, dt, dlc in specs:
-        t = max(t + dt, 0.0)
-        if kind == "classic":
-            out.append(can.Message(timestamp=t, arbitration_id=can_id & 0x7FF, is_extended_id=False,
-                                   data=data[:8], is_rx=flag_a))
-        elif kind == "extended":
-            out.append(can.Message(timestamp=t, arbitration_id=can_id, is_extended_id=True, data=data[:8]))
-        elif kind == "fd":
-            size = max(n for n in FD_LENGTHS if n <= len(data))
-            out.append(can.Message(timestamp=t, arbitration_id=can_id & 0x7FF, is_extended_id=False, is_fd=True,
-                                   bitrate_switch=flag_a, error_state_indicator=flag_b, data=data[:size]))
-        elif kind == "remote":
-            out.append(can.Message(timestamp=t, arbitration_id=can_id & 0x7FF, is_extended_id=flag_a,
-                                   is_remote_frame=True, dlc=min(dlc, 8)))
-        else:
-            out.append(can.Message(timestamp=t, is_error_frame=True, arbitration_id=can_id & 0x7FF,
-                                   dlc=min(dlc, 8), data=data[:8].ljust(8, b"\0")))
-    return out
-
-
-def assert_same(got: FrameBlock, ref: FrameBlock):
-    assert len(got) == len(ref)
-    for name in ("timestamp_s", "arbitration_id", "flags", "dlc", "length"):
-        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
-    assert [got.data(i) for i in range(len(got))] == [ref.data(i) for i in range(len(ref))]
+from tests.helpers.random_frames import assert_same, frames
 
 
 def _write_blf(path, messages, container_bytes=128 * 1024, level=-1, flush_every=None):
@@ -104,6 +67,35 @@ def test_candump_reader_equals_python_can(tmp_path_factory, messages):
     _write_log(path, messages)
     reader = CandumpBlocks(path, block_bytes=97)   # blocks cut inside lines too
     assert_same(_read(reader), FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    assert reader.damaged == []
+    # every line python-can's writer writes is of the usual shape: numpy parses it, none is
+    # handed to python-can's per-line parser (epoch timestamps went there before, all of them)
+    with mock.patch.object(CandumpBlocks, "_python_can", side_effect=AssertionError("per-line parser")):
+        assert_same(_read(CandumpBlocks(path)), FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    crlf = path.with_suffix(".crlf.log")         # CR LF line ends: the same lines for python-can
+    crlf.write_bytes(path.read_bytes().replace(b"\n", b"\r\n"))
+    with mock.patch.object(CandumpBlocks, "_python_can", side_effect=AssertionError("per-line parser")):
+        assert_same(_read(CandumpBlocks(crlf, block_bytes=97)), FrameBlock.from_messages(can.CanutilsLogReader(crlf)))
+
+
+def test_timestamps_of_any_digit_count_read_as_python_can_reads_them(tmp_path):
+    """Whole and fraction digits of 0 to 18 (float() of the text, correctly rounded; beyond
+    2**53 or 18 digits python-can's parser reads the line), leading zeros, no dot."""
+    rng = np.random.default_rng(15)
+    lines = []
+    for _ in range(4000):
+        whole, fraction = (int(k) for k in rng.integers(0, 19, 2))
+        digits = "".join(map(str, rng.integers(0, 10, whole + fraction)))
+        if not digits:
+            continue
+        stamp = digits if rng.random() < 0.1 else f"{digits[:whole]}.{digits[whole:]}"
+        lines.append(f"({stamp}) can0 123#11 R\n")
+    path = tmp_path / "times.log"
+    path.write_text("".join(lines))
+    reader = CandumpBlocks(path, block_bytes=4096)
+    got = _read(reader)
+    assert_same(got, FrameBlock.from_messages(can.CanutilsLogReader(path)))
+    assert got.timestamp_s.tolist() == [float(line[1: line.index(")")]) for line in lines]
     assert reader.damaged == []
 
 
@@ -315,3 +307,44 @@ def test_containers_inflate_as_python_cans_zlib_inflates_them(raw, level, flips,
     data = bytes(data[: int(len(data) * cut)] if cut is not None else data) + garbage
     assert _zlib_outcome(inflate, zlib_ng.error, data) == \
         _zlib_outcome(lambda d: zlib.decompressobj().decompress(d), zlib.error, data)
+
+
+def _write_set(folder, suffix, messages, max_bytes):
+    """A set written by python-can's own rotating logger (parts renamed as it rotates)."""
+    base = folder / f"x{suffix}"
+    with can.SizedRotatingLogger(base, max_bytes=max_bytes) as logger:
+        for msg in messages:
+            logger.on_message_received(msg)
+    return base
+
+
+@settings(settings.get_profile("readers"))
+@given(messages=frames(max_size=120), max_bytes=st.sampled_from([300, 1500, 6000]),
+       suffix=st.sampled_from([".blf", ".log"]), cut=st.one_of(st.none(), st.tuples(st.booleans(), st.floats(0, 1))))
+def test_a_rotated_set_reads_as_one_stream_as_python_can_reads_it(tmp_path_factory, messages, max_bytes, suffix,
+                                                                  cut):
+    """open_log of a set's base name: the vectorised readers file after file give what python-can's
+    path gives (both through rotated.SetStream), and that is python-can's own readers on each file
+    in turn, up to where both stop; a cut last or middle file stops both at the same frame."""
+    from host_tools.canbus.rotated import log_set
+
+    base = _write_set(tmp_path_factory.mktemp("set"), suffix, messages, max_bytes)
+    files = log_set(base)
+    if cut is not None and len(files) > 1:
+        victim = files[-1] if cut[0] else files[len(files) // 2 - 1]
+        data = victim.read_bytes()
+        victim.write_bytes(data[: int(len(data) * cut[1])])
+    ref, ref_stop = _vector_prefix(open_log(base, python_can=True))
+    got, got_stop = _vector_prefix(open_log(base))
+    assert_same(got, ref)
+    assert got_stop == ref_stop
+    each = []
+    for file in files:
+        try:
+            each.extend(can.LogReader(file))
+        except Exception:  # noqa: BLE001 - python-can's own reader on a file cut on purpose
+            break
+    independent = FrameBlock.from_messages(each)
+    assert_same(ref, independent.take(slice(0, len(ref))))
+    if cut is None and all(b.timestamp >= a.timestamp for a, b in zip(messages, messages[1:])):
+        assert ref_stop is None and len(ref) == len(messages)

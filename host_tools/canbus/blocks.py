@@ -33,11 +33,12 @@ from host_tools.canbus.formats import read_suffix
 from host_tools.canbus.frames import FrameBlock
 from host_tools.canbus.message_blocks import MessageBlocks
 from host_tools.canbus.mf4_blocks import Mf4Blocks
-from host_tools.canbus.rotated import SetStream, check_log
+from host_tools.canbus.rotated import FollowedSet, SetStream, check_log
 from host_tools.exceptions import UsageError
 
 VECTORISED = {".blf": BlfBlocks, ".log": CandumpBlocks, ".mf4": Mf4Blocks}
 FOLLOWABLE = (".blf", ".log")
+BLF_HEADER_BYTES = 144      # python-can's FILE_HEADER_SIZE: the header (padded) BLFWriter writes first
 
 
 def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = False):
@@ -54,9 +55,7 @@ def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = 
     if follow is not None:
         if suffix not in FOLLOWABLE or python_can:
             raise UsageError(f"{path}: --follow reads .blf and .log logs only")
-        if len(files) > 1 or problem:
-            raise UsageError(f"{path}: --follow reads one file, not a rotated set")
-        return reader(path, follow=follow)
+        return FollowedSet(path, reader, follow, measure, header_bytes=BLF_HEADER_BYTES if suffix == ".blf" else 0)
     if len(files) == 1 and problem is None:
         return reader(path)
     return SetStream(path, files, problem, reader, measure)

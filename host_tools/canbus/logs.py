@@ -19,12 +19,11 @@ these, since python-can's writers lose data there, see ``FORMAT_LOSSES``):
 - ``.asc.gz .csv.gz .log.gz .trc.gz``: the text formats gzip-compressed (a cut last
   line cannot be told from the end there).
 
-Rotation (``record --rotate SIZE|TIME``): python-can's rotating loggers
-(``can.io.logger.SizedRotatingLogger``; ``TimedRotatingLogger`` below is the same class
-rolled over by time), which rename the file written so far to
-``STEM_<date>T<time>_#NNN.SUFFIX`` and go on in ``STEM.SUFFIX``. ``read_log`` of
-``STEM.SUFFIX`` reads the whole set as one stream: the rotated files by their number
-``#NNN``, then the base file (``log_set``).
+Rotation (``record --rotate SIZE|TIME``): python-can's rotating logger
+(:class:`RotatingLogger`, a ``can.io.logger.SizedRotatingLogger`` rolled over by size or
+by the frames' timestamps), which renames the file written so far to
+``STEM_<date>T<time>_#NNN.SUFFIX`` and goes on in ``STEM.SUFFIX``. ``read_log`` of
+``STEM.SUFFIX`` reads the whole set as one stream (``host_tools.canbus.rotated``).
 
 Crash safety of :class:`LogRecorder` (the log is written as frames arrive and
 flushed to the operating system at least every ``flush_interval_s``):

@@ -128,13 +128,20 @@ def check_log(path: str | Path) -> tuple[list[Path], str | None]:
             raise UsageError(f"{path}: no such log file")
         files, problem = set_files(path)
         files = [f for f in files if f != path]
-        problem = problem or (f"{path.name}, the set's last file, is missing (a recorder killed as it "
-                              f"rotated, or the file removed): read up to {files[-1].name}")
+        problem = problem or _missing_base(path, files)
     else:
         files, problem = set_files(path)
     for file in files:
-        check_content(file, suffix)   # another format under this suffix: one line, not a parse
+        try:
+            check_content(file, suffix)   # another format under this suffix: one line, not a parse
+        except FileNotFoundError:         # the base, renamed this moment by a recorder rotating it
+            pass
     return files, problem
+
+
+def _missing_base(base: Path, parts: list[Path]) -> str:
+    return (f"{base.name}, the set's last file, is missing (a recorder killed as it rotated, or the "
+            f"file removed): read up to {parts[-1].name}")
 
 
 def shift(damage: Damage, frames_before: int, part: Path, base: Path) -> Damage:
@@ -201,3 +208,155 @@ class SetStream:
             return (f"{name} starts (t={t_first:.6f} s) before the part before it does (t={earlier:.6f} s): "
                     "the files of the set are out of order")
         return None
+
+
+class FollowedSet:
+    """A set still being recorded, read block by block as it grows and rotates (``decode --follow``).
+
+    The parts on disk are read first, by number; then the base file is followed (``Follow``)
+    until it stops growing for the idle time, or until the recorder rotates it: python-can
+    closes the file before it renames it, so once the base name holds another file, the one
+    being read is whole; it is read to its end, and reading goes on with the next part (a
+    recorder that rotated more than once meanwhile left them on disk) and then the new base.
+    The file being followed is told by its inode: the reader opens the base by name, and a
+    rotation between the look and the open is caught (the base's inode at the first block or
+    wait is not the one looked at) and the file read again from the name it now has.
+
+    A ``.blf`` base is opened once it holds more than its header: python-can writes the start
+    time into the header only at ``stop()``; the recorder writes it at the first frame of every
+    file (``LogRecorder``), so the frames of a followed file get the times they keep. Damage
+    and stop rules: ``SetStream``'s.
+    """
+
+    def __init__(self, base: Path, reader: Callable, follow, measure: Callable, header_bytes: int = 0):
+        self.base, self.reader, self.follow = Path(base), reader, follow
+        self.header_bytes = header_bytes     # a file no longer than this holds no frame yet
+        self.stream = SetStream(self.base, [], None, reader, measure)
+
+    @property
+    def damaged(self) -> list[Damage]:
+        return self.stream.damaged
+
+    def __iter__(self) -> Iterator:
+        number = 0            # the next part to read
+        while True:
+            inode = self._base_inode()          # first: a rotation after it shows in the listing
+            files, problem = set_files(self.base)
+            parts = [f for f in files if f != self.base]
+            if number < len(parts):
+                yield from self.stream.read_file(parts[number])
+                self.follow.grew()              # the recording went on (reading parts is no idle time)
+                number += 1
+                continue
+            if problem:
+                raise LogReadError(self.stream.frames, self.stream.last_time_s, problem)
+            if inode is None:                   # no base with frames yet
+                if self.follow.wait():
+                    continue
+                if parts and not self.base.exists():
+                    raise LogReadError(self.stream.frames, self.stream.last_time_s, _missing_base(self.base, parts))
+                return
+            watch = _BaseWatch(self.follow, self.base, inode)
+            reader = _Checked(self.reader(self.base, follow=watch), watch)
+            try:
+                yield from self.stream.read_file(self.base, reader)
+            except _Moved:
+                continue      # rotated before the reader opened it: the file has its part name now
+            if not watch.rotated:
+                return        # the recording ended (idle) or Ctrl-C / SIGTERM
+            number = self._number_of(inode, number)
+
+    def _base_inode(self) -> int | None:
+        """The inode of the base when it holds frames (None: not there, between python-can's
+        rename and its next file, or only a header so far)."""
+        try:
+            stat = self.base.stat()
+        except FileNotFoundError:
+            return None
+        return stat.st_ino if stat.st_size > self.header_bytes else None
+
+    def _number_of(self, inode: int, expected: int) -> int:
+        """The number after the part the followed file became."""
+        for number, _, part in _parts(self.base):
+            try:
+                if part.stat().st_ino == inode:
+                    return number + 1
+            except FileNotFoundError:
+                pass
+        raise LogReadError(self.stream.frames, self.stream.last_time_s,
+                           f"{self.base.name} was rotated but no part #{expected:03} holds it (moved away?)")
+
+
+class _Moved(Exception):
+    """The base was rotated between the look at its inode and the reader's open."""
+
+
+class _BaseWatch:
+    """The ``Follow`` a reader of the base file gets: the session's (idle time, Ctrl-C), and the end
+    of the file once the recorder has rotated it (see FollowedSet)."""
+
+    def __init__(self, follow, base: Path, inode: int):
+        self.follow, self.base, self.inode = follow, base, inode
+        self.stop = follow.stop
+        self.confirmed = False     # the reader has the file of ``inode``
+        self.moved = False         # it may have another: read nothing of it
+        self.rotated = False
+
+    def _current(self) -> int | None:
+        try:
+            return self.base.stat().st_ino
+        except FileNotFoundError:
+            return None
+
+    def confirm(self) -> bool:
+        """After the reader opened the base (its first block or wait): is it the file looked at?"""
+        if not self.confirmed and not self.moved:
+            self.confirmed = self._current() == self.inode
+            self.moved = not self.confirmed
+        return self.confirmed
+
+    def grew(self) -> None:
+        self.follow.grew()
+
+    def wait(self) -> bool:
+        if not self.confirm():
+            return False
+        if self.rotated:
+            return False       # looked once more after the rotation: that was the end of the file
+        if self._current() != self.inode:
+            self.rotated = True
+            self.follow.grew()
+            return True
+        return self.follow.wait()
+
+
+class _Checked:
+    """A reader of the base whose items pass only once ``watch`` confirms it reads the file looked at."""
+
+    def __init__(self, reader, watch: _BaseWatch):
+        self.reader, self.watch = reader, watch
+
+    @property
+    def damaged(self):
+        return [] if self.watch.moved else getattr(self.reader, "damaged", [])
+
+    def __iter__(self):
+        items = iter(self.reader)
+        try:
+            for item in items:
+                if not self.watch.confirm():
+                    raise _Moved
+                yield item
+        except LogReadError:
+            if self.watch.moved:
+                raise _Moved from None
+            raise
+        except FileNotFoundError:      # opened between python-can's rename and its next file
+            if self.watch.confirmed:
+                raise
+            self.watch.moved = True
+            raise _Moved from None
+        finally:
+            getattr(items, "close", lambda: None)()
+        if self.watch.moved:
+            raise _Moved

@@ -245,3 +245,20 @@ def test_under_a_file_size_limit_a_rotated_recording_goes_on(processes, tmp_path
     assert len(log_set(log)) >= 4 and max(p.stat().st_size for p in log_set(log)) < limit
     result = _decode(log, tmp_path)
     assert result.status == 0 and np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 3000
+
+
+def test_follow_of_a_broken_set_says_what_broke_it(tmp_path):
+    """--follow of a set whose recorder died as it rotated (no base file), or with a part missing:
+    everything readable is decoded and the break is named (exit 1), after the idle time."""
+    base, files = _set(tmp_path, ".log")
+    per_file = _samples_per_file(files)
+    base.unlink()
+    result = run_host(["decode", base, "-o", tmp_path / "f.npz", "--follow", "--idle", "0.3"])
+    assert_promise(result, (1,))
+    assert f"{base.name}, the set's last file, is missing" in result.err
+    assert np.load(tmp_path / "f.npz")["imu_sample_counter"].size == sum(per_file[:-1])
+    files[1].unlink()
+    result = run_host(["decode", base, "-o", tmp_path / "g.npz", "--follow", "--idle", "0.3"])
+    assert_promise(result, (1,))
+    assert "part #001 of the set is missing" in result.err
+    assert np.load(tmp_path / "g.npz")["imu_sample_counter"].size == per_file[0]

@@ -118,9 +118,9 @@ def test_a_damaged_line_is_skipped_counted_and_exits_1(tmp_path, capsys):
     assert d["gap_reason"].tolist() == ["counter"]
 
 
-def _append_slowly(path, frames, fmt_suffix, done: threading.Event):
+def _append_slowly(path, frames, fmt_suffix, done: threading.Event, rotate=None):
     """A recorder writing ``frames`` over about a second, flushing as it goes."""
-    rec = LogRecorder(path, flush_interval_s=0.1)
+    rec = LogRecorder(path, flush_interval_s=0.1, rotate=rotate)
     try:
         for i in range(0, len(frames), 500):
             for msg in frames[i: i + 500]:
@@ -148,6 +148,35 @@ def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
     _, final = _decoded(log, tmp_path / "final.npz")
     live = np.load(tmp_path / "live.npz")
     assert live["imu_sample_counter"].size == 4000
+    for key in final:
+        if key != "source_log":
+            np.testing.assert_array_equal(live[key], final[key], err_msg=key)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+@pytest.mark.parametrize("rotate_bytes", [40_000, 4_000])
+def test_follow_decodes_a_rotating_recording_into_each_next_file(tmp_path, suffix, rotate_bytes, capsys):
+    """decode --follow of a set being recorded (frames with dates, as on a bench): it follows the
+    base file into each next one as the recorder rotates (4 kB: a rotation every few blocks, so
+    the reader meets rotations at every point), and the result equals the decode of the finished set."""
+    from host_tools.canbus.rotated import log_set
+
+    frames = list(imu_stream(4000, "classic", t0=time.time()))
+    log = tmp_path / f"live{suffix}"
+    done = threading.Event()
+    writer = threading.Thread(target=_append_slowly, args=(log, frames, suffix, done, ("size", rotate_bytes)))
+    writer.start()
+    try:
+        while not log.exists():
+            time.sleep(0.01)
+        status = main(["decode", str(log), "-o", str(tmp_path / "live.npz"), "--follow", "--idle", "1.5"])
+    finally:
+        writer.join(timeout=30)
+    assert done.is_set() and status == 0, capsys.readouterr().err
+    assert len(log_set(log)) >= 4
+    _, final = _decoded(log, tmp_path / "final.npz")
+    live = np.load(tmp_path / "live.npz")
+    assert live["imu_sample_counter"].size == 4000 and final["imu_sample_counter"].size == 4000
     for key in final:
         if key != "source_log":
             np.testing.assert_array_equal(live[key], final[key], err_msg=key)

@@ -73,7 +73,6 @@ CAN_MSG_EXT = 0x80000000
 CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)  # python-can util
 # record size after the object headers, per type (python-can's CAN_MSG_STRUCT and friends)
 RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
-FIELD_BYTES = 80           # every record field read lies within this many bytes of the object start
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together
 CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
 BLOCK_QUEUE = 2             # blocks parsed ahead of the caller
@@ -431,67 +430,65 @@ def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, star
         # objects back to back at one size: a strided view of the buffer, no copy
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
         if (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
-            header_size, version, obj_size, obj_type, needed = (np.broadcast_to(a, offsets.size)
-                                                                  for a in _headers(rows[:1]))
-            if obj_type[0] in RECORD_BYTES and obj_type[0] != CAN_FD_MESSAGE_64 and version[0] in (1, 2) \
-                    and needed[0] <= stride:
+            header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
+            if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
     header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets)
     keep = np.isin(obj_type, list(RECORD_BYTES)) & ((version == 1) | (version == 2))
     if not keep.any():
         return FrameBlock.empty()
-    o = offsets[keep]
-    # rows wide enough for every field, the FD data, and the FD64 data python-can may read past its object
-    width = max(int(needed[keep].max()), FIELD_BYTES)
-    width += 255 if (obj_type[keep] == CAN_FD_MESSAGE_64).any() else 64 if (obj_type[keep] == CAN_FD_MESSAGE).any() else 0
-    rows = _rows(arr, o, width)
-    return _records(rows, o, obj_type[keep], version[keep], obj_size[keep], header_size[keep], ends, start_s)
+    o, obj_type, version, obj_size, header_size = (a[keep] for a in (offsets, obj_type, version, obj_size,
+                                                                     header_size))
+    kind = obj_type.astype(np.int64) * 4 + version
+    kinds = np.unique(kind).tolist()
+    parts = []
+    for key in kinds:       # each kind of record gathered at its own width
+        index = np.flatnonzero(kind == key) if len(kinds) > 1 else slice(None)
+        t, v = divmod(key, 4)
+        at, d = o[index], 32 if v == 1 else 40
+        width = d + RECORD_BYTES[t]
+        if t == CAN_FD_MESSAGE_64:   # and the valid data bytes, which python-can may read past the object
+            width += int(arr[at + d + 2].max())
+        parts.append((index, _records(_rows(arr, at, width), at, t, v, obj_size[index], header_size[index], ends,
+                                      start_s)))
+    return parts[0][1] if len(parts) == 1 else _merged(parts, o.size)
 
 
-def _records(rows, o, obj_type, version, obj_size, header_size, ends, start_s) -> FrameBlock:
-    """The FrameBlock of CAN objects whose bytes start each row of ``rows`` (types in RECORD_BYTES)."""
-    m = len(rows)
+def _merged(parts: list[tuple[np.ndarray, FrameBlock]], m: int) -> FrameBlock:
+    """One block of ``m`` frames from blocks of the frames at each ``index``."""
+    width = max(block.payload.shape[1] for _, block in parts)
+    fields = {name: np.empty(m, dtype) for name, dtype in (("timestamp_s", np.float64), ("arbitration_id", np.uint32),
+                                                            ("flags", np.uint8), ("dlc", np.int64),
+                                                            ("length", np.int64))}
+    payload = np.zeros((m, width), np.uint8)
+    for index, block in parts:
+        for name, values in fields.items():
+            values[index] = getattr(block, name)
+        payload[index, : block.payload.shape[1]] = block.payload
+    return FrameBlock(payload=payload, **fields)
+
+
+def _records(rows: np.ndarray, o: np.ndarray, obj_type: int, version: int, obj_size, header_size, ends: np.ndarray,
+             start_s: float) -> FrameBlock:
+    """The FrameBlock of CAN objects of one type and header version whose bytes start each row
+    of ``rows``; ``o``: their offsets in the stream, ``obj_size`` and ``header_size``: their
+    header fields (arrays or one value for all)."""
     ts = _field(rows, 24, "<u8")
     ten_us = _field(rows, 16, "<u4") == 1
     rel = ts.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
     for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
         rel[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
-    timestamp = rel + start_s
-    groups = []
-    one_kind = obj_type.min() == obj_type.max() and version.min() == version.max()
-    kinds = [obj_type[0]] if one_kind else np.unique(obj_type).tolist()
-    for t in kinds:
-        for v in ([version[0]] if one_kind else np.unique(version[obj_type == t]).tolist()):
-            mask = None if one_kind else (obj_type == t) & (version == v)
-            index = slice(None) if one_kind else np.flatnonzero(mask)
-            group = rows if one_kind else rows[index]
-            d = 32 if v == 1 else 40
-            groups.append((index, *_record_fields(t, group[:, d:], o[index], d, obj_size[index],
-                                                  header_size[index], ends)))
-    if one_kind:    # the fields as they come, no scatter
-        _, f_id, f_flags, dlc, length, data, avail = groups[0]
-        can_id, flags = np.asarray(f_id, np.uint32), np.array(f_flags, np.uint8)
-        dlc, length = np.asarray(dlc, np.int64), np.asarray(length, np.int64)
-        payload = _payload(data, length, avail)
-    else:
-        can_id = np.zeros(m, np.uint32)
-        flags = np.zeros(m, np.uint8)
-        dlc = np.zeros(m, np.int64)
-        length = np.zeros(m, np.int64)
-        for index, f_id, f_flags, f_dlc, f_length, _, _ in groups:
-            can_id[index], flags[index], dlc[index], length[index] = f_id, f_flags, f_dlc, f_length
-        payload = np.zeros((m, int(length.max())), np.uint8)
-        for index, _, _, _, f_length, data, avail in groups:
-            payload[index] = _payload(data, f_length, avail, payload.shape[1])
-    ext = (can_id & np.uint32(CAN_MSG_EXT)) != 0
-    flags |= ext.view(np.uint8) * EXTENDED
-    return FrameBlock(timestamp, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, payload)
+    d = 32 if version == 1 else 40
+    f_id, f_flags, dlc, length, data, avail = _record_fields(obj_type, rows[:, d:], o, d, obj_size, header_size, ends)
+    can_id, flags = np.asarray(f_id, np.uint32), np.array(f_flags, np.uint8)
+    dlc, length = np.asarray(dlc, np.int64), np.asarray(length, np.int64)
+    flags |= ((can_id & np.uint32(CAN_MSG_EXT)) != 0).view(np.uint8) * EXTENDED
+    return FrameBlock(rel + start_s, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, _payload(data, length, avail))
 
 
-def _payload(data: np.ndarray, length: np.ndarray, avail: np.ndarray, width: int | None = None) -> np.ndarray:
-    """(m, ``width``) bytes (default: the longest ``length``): row i's first min(avail, length)
-    bytes of ``data``, zeros after."""
-    width = (int(length.max()) if length.size else 0) if width is None else width
+def _payload(data: np.ndarray, length: np.ndarray, avail: np.ndarray) -> np.ndarray:
+    """(m, the longest ``length``) bytes: row i's first min(avail, length) bytes of ``data``, zeros after."""
+    width = int(length.max()) if length.size else 0
     avail = np.minimum(avail, length)
     have = min(data.shape[1], width)
     if have == width and (avail.size == 0 or avail.min() >= width):

@@ -43,8 +43,10 @@ import numpy as np
 
 from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
+from host_tools.canbus.prefetch import prefetch
 
-BLOCK_BYTES = 8 << 20
+BLOCK_BYTES = 1 << 20       # (1 MiB: its arrays stay in the caches; 8 MiB took 1.4x as long)
+BLOCK_QUEUE = 4             # blocks parsed ahead of the caller
 MIN_LINE, MAX_LINE = 10, 255    # line lengths parsed here ("(0) c 123#" is the shortest); others: python-can's
 MAX_DIGITS = 18             # timestamp digits: their integer fits int64 (and is exact in binary64 below 2**53)
 EXACT = 2**53
@@ -87,7 +89,12 @@ class CandumpBlocks:
         self.last_time_s: float | None = None
 
     def __iter__(self) -> Iterator[FrameBlock]:
-        # one buffer for the whole file, reused (a fresh 8 MiB array per block costs more than
+        # parsed on a thread of its own, a few blocks ahead of the caller (the decoder): numpy
+        # releases the GIL, so on two cores the two overlap
+        return prefetch(self._blocks(), BLOCK_QUEUE)
+
+    def _blocks(self) -> Iterator[FrameBlock]:
+        # one buffer for the whole file, reused (a fresh array per block costs more than
         # parsing it): the carried part of a line, the block read after it, PAD zero bytes
         buf = bytearray(self.block_bytes + PAD)
         have = 0            # bytes carried at the start of buf

@@ -162,8 +162,11 @@ def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     start.process(_id_bytes(frame_id))
     reg = np.full(payloads.shape[0], start.value(), dtype=dtype)
     for column in payloads[:, crc.bytewidth():].T:
+        if shift == 0:      # 8 bits: the shifted-out register is all of it
+            reg = np.take(table, reg ^ column)
+            continue
         index = ((reg >> shift) ^ column) & 0xFF
-        reg = ((reg.astype(np.uint32) << 8) & mask).astype(dtype) ^ table[index]
+        reg = ((reg.astype(np.uint32) << 8) & mask).astype(dtype) ^ np.take(table, index)
     return reg ^ dtype.type(crc.xor_output())
 
 

@@ -301,13 +301,13 @@ class LogDecoder:
         if times.size:
             self.summary.backward_steps += int(np.count_nonzero(np.diff(times, prepend=state.last_time_s) < 0))
             state.last_time_s = float(times[-1])
-        index, times = index[right_length], times[right_length]
-        payloads = (np.ascontiguousarray(payload[right_length, : layout.length]) if payload.shape[1] >= layout.length
+        index, times, payload = _rows_of(right_length, index, times, payload)
+        payloads = (np.ascontiguousarray(payload[:, : layout.length]) if payload.shape[1] >= layout.length
                     else np.empty((0, layout.length), np.uint8))
         crc_good = batch_crc_ok(layout.frame_id, payloads)
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
-        payloads, index, times = payloads[crc_good], index[crc_good], times[crc_good]
+        payloads, index, times = _rows_of(crc_good, payloads, index, times)
         in_range = _within_tables(layout, payloads, self.allowed[layout.name])
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
@@ -323,9 +323,10 @@ class LogDecoder:
         counts.repeated += int(np.count_nonzero(repeated))
         keep = ~repeated
         counts.kept += int(np.count_nonzero(keep))
-        table = layout.decode(payloads[keep])
-        table["time_s"] = times[keep]
-        table["_index"] = index[keep]
+        payloads, times, index = _rows_of(keep, payloads, times, index)
+        table = layout.decode(payloads)
+        table["time_s"] = times
+        table["_index"] = index
         return table, bad_index
 
     def _imu(self, good: dict[str, dict[str, np.ndarray]], bad_crc_index: dict[str, np.ndarray],
@@ -406,8 +407,8 @@ class LogDecoder:
         keep = not_stale(low, self.imu.counter_modulus, state.last_low) | between_close_syncs
         floor = -1 if state.last_full is None else state.last_full
         for _ in range(8):
-            full = full_counters(low[keep], self.imu.counter_modulus, state.last_full,
-                                 *(b[keep] for b in bounds))
+            kept_low, *kept_bounds = _rows_of(keep, low, *bounds)
+            full = full_counters(kept_low, self.imu.counter_modulus, state.last_full, *kept_bounds)
             newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
             if newer.all():
                 break
@@ -415,7 +416,7 @@ class LogDecoder:
         else:  # still not increasing after 8 passes: keep the increasing ones
             keep[np.flatnonzero(keep)[~newer]] = False
             full = full[newer]
-        return full, {k: v[keep] for k, v in table.items()}
+        return full, dict(zip(table, _rows_of(keep, *table.values())))
 
     def _choose_format(self, good: dict[str, dict[str, np.ndarray]]) -> bool:
         """Pick the IMU format from the first chunk with IMU frames (the one with more frames)."""
@@ -557,6 +558,12 @@ def _gaps_by_run(spool: Spool, runs: list[tuple[int, ImuAssembler | None]]):
         table = gap_table(spool.blocks("imu_sample_counter", start=start, stop=stop), imu)
         parts.append((*table, np.full(len(table[0]), run, np.int64)))
     return tuple(np.concatenate([part[k] for part in parts]) for k in range(4))
+
+
+def _rows_of(mask: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``arrays`` at the rows of ``mask``; the arrays themselves when that is every row (the
+    usual chunk: no copy)."""
+    return arrays if mask.all() else tuple(a[mask] for a in arrays)
 
 
 def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:

@@ -60,6 +60,7 @@ from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, wri
 
 CHUNK_FRAMES = 200_000
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
+FEW_KEYS = 16                 # IDs in a chunk found one pass each (more: one stable sort)
 
 
 @dataclass
@@ -269,18 +270,13 @@ class LogDecoder:
     def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
         keys = block.arbitration_id.astype(np.int64) | np.where(block.has(EXTENDED), EXTENDED_KEY, 0)
-        order = np.argsort(keys, kind="stable")
-        ordered = keys[order]
-        first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
-        unique, counts = ordered[first], np.diff(np.append(first, len(keys)))
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
-        for k in np.argsort(order[first], kind="stable").tolist():   # IDs in order of first appearance
-            key, rows = int(unique[k]), order[first[k]: first[k] + counts[k]]
+        for key, rows in _rows_by_key(keys):
             layout = self.layouts.get(key)
             if layout is None:
                 frame_id = key & 0x1FFFFFFF
-                self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + int(counts[k])
+                self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + len(rows)
                 continue
             good[layout.name], bad_crc_index[layout.name] = self._check_and_decode(
                 layout, index[rows], block.timestamp_s[rows], block.length[rows], block.payload[rows])
@@ -558,6 +554,22 @@ def _gaps_by_run(spool: Spool, runs: list[tuple[int, ImuAssembler | None]]):
         table = gap_table(spool.blocks("imu_sample_counter", start=start, stop=stop), imu)
         parts.append((*table, np.full(len(table[0]), run, np.int64)))
     return tuple(np.concatenate([part[k] for part in parts]) for k in range(4))
+
+
+def _rows_by_key(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(key, the rows that have it, in order) of every key, in order of first appearance.
+    A few small keys (11-bit IDs) one pass each; else one stable sort."""
+    if keys.size and 0 <= keys.min() and keys.max() < 1 << 16:
+        unique = np.flatnonzero(np.bincount(keys))
+        if unique.size <= FEW_KEYS:
+            groups = [(int(key), np.flatnonzero(keys == key)) for key in unique.tolist()]
+            return sorted(groups, key=lambda group: int(group[1][0]))
+    order = np.argsort(keys, kind="stable")
+    ordered = keys[order]
+    first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+    ends = np.append(first[1:], len(keys))
+    return [(int(ordered[first[k]]), order[first[k]: ends[k]])
+            for k in np.argsort(order[first], kind="stable").tolist()]
 
 
 def _rows_of(mask: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -285,12 +285,12 @@ class BlfBlocks:
             if start is None:
                 self._tail = b""
                 return
-        offsets, stop, problem = _object_chain(arr, start)
+        offsets, stop, problem, run = _object_chain(arr, start)
         if problem is not None:
             # the chain breaks inside the container holding byte ``stop``: skip the rest of it
             k = int(np.searchsorted(ends, stop, side="right"))
             k = min(k, len(parts) - 1)
-            block = _stream_records(arr, offsets, ends, self._start_s)
+            block = _stream_records(arr, offsets, ends, self._start_s, run)
             yield from self._emit(block)
             self._damage(at[k], "container", f"BLF container at byte {at[k]}: {problem}")
             rest = parts[k + 1:]
@@ -301,7 +301,7 @@ class BlfBlocks:
                 yield from self._flush()
             return
         self._tail = buf[stop:]
-        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s))
+        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s, run))
 
     def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:
         if len(block):
@@ -349,10 +349,11 @@ def _first_object(arr: np.ndarray) -> int | None:
     return int(c[good[0]]) if good.size else None
 
 
-def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
+def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int]:
     """The objects of the stream from ``start``: (their offsets, where the unparsed rest
-    starts, a problem or None). The rest is an object continued by the next container,
-    as python-can carries it; a problem is where python-can raises BLFParseError."""
+    starts, a problem or None, how many of the first offsets are one run of objects of one
+    kind and size checked back to back). The rest is an object continued by the next
+    container, as python-can carries it; a problem is where python-can raises BLFParseError."""
     n = arr.size
     uniform = _uniform_chain(arr, start)
     if uniform is not None:
@@ -371,12 +372,12 @@ def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | N
             offsets = c[:count]
             stop = int(nxt[count - 1]) if count else start
             if count == c.size and stop + 8 <= n:
-                return offsets, stop, "could not find the next object"
-            return offsets, stop, None
-    return _walk(arr, start)
+                return offsets, stop, "could not find the next object", 0
+            return offsets, stop, None, 0
+    return (*_walk(arr, start), 0)
 
 
-def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None] | None:
+def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int] | None:
     """``_object_chain`` when the objects from ``start`` lie back to back at one size and
     kind (python-can's writer with frames of one kind): checked on a strided view, no
     search; None when they do not."""
@@ -393,8 +394,8 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     if int(_headers(rows[:1])[4][0]) > size:
         return None
     stop = start + count * size
-    rest, stop, problem = _object_chain(arr, stop) if stop + 8 <= n else (np.empty(0, np.int64), stop, None)
-    return np.concatenate([start + size * np.arange(count, dtype=np.int64), rest]), stop, problem
+    rest, stop, problem, _ = _object_chain(arr, stop) if stop + 8 <= n else (np.empty(0, np.int64), stop, None, 0)
+    return np.concatenate([start + size * np.arange(count, dtype=np.int64), rest]), stop, problem, count
 
 
 def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
@@ -421,15 +422,18 @@ def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
         pos = at + obj_size
 
 
-def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float) -> FrameBlock:
-    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields)."""
+def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float,
+                    run: int = 0) -> FrameBlock:
+    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields);
+    ``run``: how many of the first are known to be one kind and size back to back."""
     if offsets.size == 0:
         return FrameBlock.empty()
     stride = int(offsets[1] - offsets[0]) if offsets.size > 1 else 0
-    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (np.diff(offsets) == stride).all():
+    known = run == offsets.size
+    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (known or (np.diff(offsets) == stride).all()):
         # objects back to back at one size: a strided view of the buffer, no copy
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
-        if (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
+        if known or (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
             header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
             if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
@@ -513,9 +517,11 @@ def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: 
     field; ``ends``: where each container's data ends in the stream."""
     if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):        # channel H, flags B, dlc B, id L, data 8s
         bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1").astype(np.int64)
-        remote = (bus_flags & 0x80) != 0
-        flags = np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX)
-        length = np.where(remote, 0, np.minimum(code, 8))
+        remote = bus_flags >> 7
+        flags = remote * REMOTE | (~bus_flags & 1) * RX
+        length = np.minimum(code, 8)
+        if remote.any():
+            length[remote.view(bool)] = 0
         return _field(rec, 4, "<u4"), flags, code, length, rec[:, 8:16], length
     if obj_type == CAN_ERROR_EXT:                       # channel H, length H, flags L, ecc B, pos B, dlc B, x,
         code = _field(rec, 10, "u1").astype(np.int64)  # frame length L, id L, ext flags H, 2x, data 8s

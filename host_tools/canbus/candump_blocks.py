@@ -46,7 +46,7 @@ from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, 
 from host_tools.canbus.prefetch import prefetch
 
 BLOCK_BYTES = 1 << 20       # (1 MiB: its arrays stay in the caches; 8 MiB took 1.4x as long)
-BLOCK_QUEUE = 4             # blocks parsed ahead of the caller
+BLOCK_QUEUE = 12            # blocks parsed ahead of the caller: more than one decoder chunk (200k frames)
 MIN_LINE, MAX_LINE = 10, 255    # line lengths parsed here ("(0) c 123#" is the shortest); others: python-can's
 MAX_DIGITS = 18             # timestamp digits: their integer fits int64 (and is exact in binary64 below 2**53)
 EXACT = 2**53
@@ -239,12 +239,12 @@ def _parse(padded: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> tuple
         todo = np.arange(lines.size)
         while todo.size and tried < MAX_LAYOUTS:
             tried += 1
-            sub = rows if todo.size == lines.size else rows[todo]
+            sub = rows if todo.size == lines.size else np.take(rows, todo, axis=0)
             layout = _layout(sub[0, :length].tobytes())
             mask, fields = _parse_group(sub, layout) if layout else (None, None)
             if mask is not None and mask.any():
                 where = lines[todo] if mask.all() else lines[todo[mask]]
-                pieces.append((where, fields if mask.all() else tuple(f[mask] for f in fields)))
+                pieces.append((where, fields if mask.all() else tuple(np.compress(mask, f, axis=0) for f in fields)))
                 ok[where] = True
                 rest = ~mask
             else:
@@ -271,20 +271,22 @@ def _assemble(pieces: list[tuple[np.ndarray, tuple]], ok: np.ndarray) -> FrameBl
     if len(pieces) == 1 and pieces[0][0].size == ok.size:   # every line, in order
         timestamp, can_id, flags, dlc, length, data = pieces[0][1]
         return FrameBlock(timestamp, can_id, flags, dlc, length, data[:, : int(length.max())])
+    # the pieces one after the other, then every row moved to its line's place by one gather
+    # (numpy gathers rows of a 2-D array with take far faster than it scatters them by index)
     at = np.cumsum(ok) - 1
     total = int(at[-1]) + 1
     width = max(int(fields[4].max()) for _, fields in pieces)
-    out = (np.empty(total, np.float64), np.empty(total, np.uint32), np.empty(total, np.uint8),
-           np.empty(total, np.int64), np.empty(total, np.int64), np.zeros((total, width), np.uint8))
+    source = np.empty(total, np.int64)
+    data = np.zeros((total, width), np.uint8)
+    offset = 0
     for lines, fields in pieces:
-        rows = at[lines]
-        if int(rows[-1]) - int(rows[0]) == rows.size - 1:    # a stretch of lines: slices, not indices
-            rows = slice(int(rows[0]), int(rows[-1]) + 1)
-        for column, value in zip(out[:5], fields[:5]):
-            column[rows] = value
-        data = fields[5][:, :width]
-        out[5][rows, : data.shape[1]] = data
-    return FrameBlock(*out)
+        source[at[lines]] = np.arange(offset, offset + lines.size)
+        data[offset: offset + lines.size, : min(width, fields[5].shape[1])] = fields[5][:, :width]
+        offset += lines.size
+    columns = [np.concatenate([fields[k] for _, fields in pieces]) for k in range(5)]
+    if (np.diff(source) == 1).all():     # the pieces were stretches of lines, in order
+        return FrameBlock(*columns, data)
+    return FrameBlock(*(np.take(c, source) for c in columns), np.take(data, source, axis=0))
 
 
 def _same_columns(rows: np.ndarray, template: bytes, columns: list[int]) -> np.ndarray:

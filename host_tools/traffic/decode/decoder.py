@@ -279,7 +279,7 @@ class LogDecoder:
                 self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + len(rows)
                 continue
             good[layout.name], bad_crc_index[layout.name] = self._check_and_decode(
-                layout, index[rows], block.timestamp_s[rows], block.length[rows], block.payload[rows])
+                layout, index[rows], block.timestamp_s[rows], block.length[rows], np.take(block.payload, rows, axis=0))
         self._imu(good, bad_crc_index)
         for name, table in good.items():
             if self.keep_imu_messages or name not in IMU_MESSAGES:

@@ -131,12 +131,11 @@ def _append_slowly(path, frames, fmt_suffix, done: threading.Event, rotate=None)
         done.set()
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".log"])
-def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
-    frames = list(imu_stream(4000, "classic"))
-    log = tmp_path / f"live{suffix}"
+def assert_follow_equals_the_final_decode(tmp_path, log, frames, capsys, rotate=None):
+    """decode --follow of ``log`` while a recorder writes ``frames`` to it equals the decode of
+    the finished log, every array."""
     done = threading.Event()
-    writer = threading.Thread(target=_append_slowly, args=(log, frames, suffix, done))
+    writer = threading.Thread(target=_append_slowly, args=(log, frames, log.suffix, done, rotate))
     writer.start()
     try:
         while not log.exists():
@@ -147,10 +146,16 @@ def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
     assert done.is_set() and status == 0, capsys.readouterr().err
     _, final = _decoded(log, tmp_path / "final.npz")
     live = np.load(tmp_path / "live.npz")
-    assert live["imu_sample_counter"].size == 4000
+    assert live["imu_sample_counter"].size == final["imu_sample_counter"].size == 4000
     for key in final:
         if key != "source_log":
             np.testing.assert_array_equal(live[key], final[key], err_msg=key)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
+    assert_follow_equals_the_final_decode(tmp_path, tmp_path / f"live{suffix}", list(imu_stream(4000, "classic")),
+                                          capsys)
 
 
 @pytest.mark.parametrize("suffix", [".blf", ".log"])
@@ -161,25 +166,10 @@ def test_follow_decodes_a_rotating_recording_into_each_next_file(tmp_path, suffi
     the reader meets rotations at every point), and the result equals the decode of the finished set."""
     from host_tools.canbus.rotated import log_set
 
-    frames = list(imu_stream(4000, "classic", t0=time.time()))
     log = tmp_path / f"live{suffix}"
-    done = threading.Event()
-    writer = threading.Thread(target=_append_slowly, args=(log, frames, suffix, done, ("size", rotate_bytes)))
-    writer.start()
-    try:
-        while not log.exists():
-            time.sleep(0.01)
-        status = main(["decode", str(log), "-o", str(tmp_path / "live.npz"), "--follow", "--idle", "1.5"])
-    finally:
-        writer.join(timeout=30)
-    assert done.is_set() and status == 0, capsys.readouterr().err
+    assert_follow_equals_the_final_decode(tmp_path, log, list(imu_stream(4000, "classic", t0=time.time())), capsys,
+                                          rotate=("size", rotate_bytes))
     assert len(log_set(log)) >= 4
-    _, final = _decoded(log, tmp_path / "final.npz")
-    live = np.load(tmp_path / "live.npz")
-    assert live["imu_sample_counter"].size == 4000 and final["imu_sample_counter"].size == 4000
-    for key in final:
-        if key != "source_log":
-            np.testing.assert_array_equal(live[key], final[key], err_msg=key)
 
 
 _PROBE = """

@@ -49,6 +49,7 @@ from host_tools.traffic.decode.decoder import decode_log  # noqa: E402
 from tests.helpers.synth_frames import encoded_frame, imu_payloads, imu_stream  # noqa: E402
 
 RATE_HZ = 200
+EPOCH_S = 1_797_000_000.0   # 2026-12-13: a recording's timestamps (16 digits in a candump line)
 SAMPLES_PER_BLOCK = 96_000  # a multiple of 16 ImuSync periods (20 samples): its 4-bit Counter restarts at 0
 SYNC_EVERY = 20
 
@@ -82,13 +83,14 @@ def batch_vs_cantools(n_frames: int) -> None:
         print(f"{fmt:<8}{frames / cantools_s:>20,.0f}{frames / batch_s:>18,.0f}{cantools_s / batch_s:>8.0f}x")
 
 
-def write_log(path: Path, minutes: float, fmt: str = "classic") -> int:
-    """A synthetic IMU log of ``minutes`` at 200 Hz (plus ImuSync), written block by block."""
+def write_log(path: Path, minutes: float, fmt: str = "classic", t0: float = 0.0) -> int:
+    """A synthetic IMU log of ``minutes`` at 200 Hz (plus ImuSync), written block by block;
+    timestamps from ``t0`` s (a recording from a bus has them since 1970: ``EPOCH_S``)."""
     total = int(minutes * 60 * RATE_HZ)
     written = 0
     with LogRecorder(path) as recorder:
         for first in range(0, total, SAMPLES_PER_BLOCK):
-            for msg in imu_stream(min(SAMPLES_PER_BLOCK, total - first), fmt, first=first, seed=first):
+            for msg in imu_stream(min(SAMPLES_PER_BLOCK, total - first), fmt, first=first, seed=first, t0=t0):
                 recorder.on_message_received(msg)
         written = recorder.frames_written
     return written
@@ -194,19 +196,21 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}")
     logs = {}
-    for suffix in (".blf", ".log"):
-        log = directory / f"e2e{suffix}"
-        frames = write_log(log, minutes)
-        logs[suffix] = log
+    for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S)):
+        log = directory / f"e2e{'_epoch' if t0 else ''}{suffix}"
+        frames = write_log(log, minutes, t0=t0)
+        if not t0:
+            logs[suffix] = log
         python_can_s, n = _best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
         vector_s, m = _best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
         assert n == m == frames
         today_s, today = _best_s(lambda: decode_log(log, directory / "today.npz", db, python_can=True), repeats)
         decode_s, vector = _best_s(lambda: decode_log(log, directory / "vector.npz", db), repeats)
         assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
-        print(f"{suffix:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
+        print(f"{label:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
               f"{python_can_s / vector_s:>6.1f}x{frames / today_s:>16,.0f}{frames / decode_s:>17,.0f}"
               f"{today_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x")
+    print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has")
     return logs
 
 

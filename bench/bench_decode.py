@@ -3,9 +3,9 @@ against the vectorised ones on the same logs; `rins-host decode` end to end, as 
 process, against a hand-written loop of python-can's LogReader and cantools'
 Message.decode; start-up and import time; peak memory and speed on a 24-hour log.
 
-    .venv/bin/python bench/bench_decode.py                 # everything: 10-min logs, a 24-h log
+    .venv/bin/python bench/bench_decode.py                 # everything: 10-min logs, 10 min to 24 h memory
     .venv/bin/python bench/bench_decode.py --quick         # 2-min logs, a 1-h log, for iterating
-    .venv/bin/python bench/bench_decode.py --memory-only --hours 24
+    .venv/bin/python bench/bench_decode.py --memory-only   # the memory series: 10 min, 1 h, 4 h, 24 h
 
 Logs are synthetic classic IMU streams at 200 Hz (4 frames a sample, ImuSync every 20
 samples), written by python-can's own writers (the 10-minute ones through the host's
@@ -268,28 +268,41 @@ _MEASURE = """
 import re, sys, time
 from host_tools.contract.dbc import load_database
 from host_tools.traffic.decode.decoder import decode_log
+def status_kib(key):
+    with open("/proc/self/status") as status:
+        return re.search(key + r":\\s+(\\d+) kB", status.read()).group(1)
+db = load_database()
+before_kib = status_kib("VmRSS")
 start = time.perf_counter()
-summary = decode_log(sys.argv[1], sys.argv[2], load_database())
+summary = decode_log(sys.argv[1], sys.argv[2], db)
 seconds = time.perf_counter() - start
-with open("/proc/self/status") as status:
-    peak_kib = re.search(r"VmHWM:\\s+(\\d+) kB", status.read()).group(1)
-print(summary.frames_read, summary.samples, seconds, peak_kib)
+print(summary.frames_read, summary.samples, seconds, before_kib, status_kib("VmHWM"))
 """
 
 
-def peak_memory(hours_list: list[float], directory: Path) -> None:
-    print(f"== rins-host decode's own process on long classic IMU logs (.blf, 200 Hz), output .npz ({load()})")
-    print(f"{'log hours':>10}{'frames':>12}{'samples':>11}{'decode s':>10}{'frames/s':>12}{'peak RSS MiB':>14}"
-          f"{'npz MiB':>10}")
+def peak_memory(hours_list: list[float], directory: Path, mmap_threshold: int | None = None) -> None:
+    """Peak RSS of decode_log by log length. ``mmap_threshold``: glibc's M_MMAP_THRESHOLD for the
+    child (``MALLOC_MMAP_THRESHOLD_``), which turns off its dynamic threshold: every large array
+    is then mmapped and returned on free, so heap fragmentation does not add to the peak."""
+    env = dict(os.environ)
+    if mmap_threshold is not None:
+        env["MALLOC_MMAP_THRESHOLD_"] = str(mmap_threshold)
+    print("== decode_log in a process of its own on long classic IMU logs (.blf, 200 Hz), output .npz: "
+          "RSS once imported and the DBC loaded, and the process's peak RSS (VmHWM)"
+          + ("" if mmap_threshold is None else f"; glibc's mmap threshold fixed at {mmap_threshold} bytes "
+             "(MALLOC_MMAP_THRESHOLD_)"))
+    print(f"{'log hours':>10}{'frames':>12}{'samples':>11}{'decode s':>10}{'frames/s':>12}{'start MiB':>11}"
+          f"{'peak RSS MiB':>14}{'npz MiB':>10}  load average at the end")
     for hours in hours_list:
         log = directory / f"mem{hours:g}.blf"
         out = directory / f"mem{hours:g}.npz"
         write_blf_fast(log, hours * 60)
-        result = subprocess.run([sys.executable, "-c", _MEASURE, str(log), str(out)], cwd=REPO,
+        result = subprocess.run([sys.executable, "-c", _MEASURE, str(log), str(out)], cwd=REPO, env=env,
                                 capture_output=True, text=True, timeout=4 * 3600, check=True)
-        frames, samples, seconds, rss_kib = result.stdout.split()
+        frames, samples, seconds, start_kib, peak_kib = result.stdout.split()
         print(f"{hours:>10g}{int(frames):>12}{int(samples):>11}{float(seconds):>10.1f}"
-              f"{int(frames) / float(seconds):>12,.0f}{int(rss_kib) / 1024:>14.0f}{out.stat().st_size / 2**20:>10.0f}")
+              f"{int(frames) / float(seconds):>12,.0f}{int(start_kib) / 1024:>11.0f}{int(peak_kib) / 1024:>14.0f}"
+              f"{out.stat().st_size / 2**20:>10.0f}  {load().removeprefix('load average ')}", flush=True)
         log.unlink()
         out.unlink()
 
@@ -300,9 +313,11 @@ def main() -> None:
     parser.add_argument("--memory-only", action="store_true", help="only the long-log table")
     parser.add_argument("--no-long", action="store_true", help="everything but the long-log table")
     parser.add_argument("--hours", type=float, nargs="+", metavar="H",
-                        help="log lengths of the long-log table (default 0.1667 24; --quick 1)")
+                        help="log lengths of the long-log table (default 0.1667 1 4 24; --quick 1)")
+    parser.add_argument("--mmap-threshold", type=int, metavar="BYTES",
+                        help="the long-log table with glibc's mmap threshold fixed (e.g. 131072)")
     args = parser.parse_args()
-    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 24], 3)
+    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 1, 4, 24], 3)
     hours = args.hours or hours
     with tempfile.TemporaryDirectory(prefix="bench_decode.") as tmp:
         if not args.memory_only:
@@ -311,7 +326,7 @@ def main() -> None:
             processes(logs, Path(tmp), repeats)
             check_fast_writer(Path(tmp), 1)
         if not args.no_long:
-            peak_memory(hours, Path(tmp))
+            peak_memory(hours, Path(tmp), args.mmap_threshold)
 
 
 if __name__ == "__main__":

@@ -62,8 +62,7 @@ class ImuAssembler:
         counters = [ready[n]["full"] for n in self.names]   # each strictly increasing
         complete = counters[0]
         if all(np.array_equal(c, complete) for c in counters[1:]):   # every frame of every sample here
-            self.partial.append(complete[:0])
-            rows = ready
+            rows = ready   # (nothing kept of them here: even an empty view would hold the chunk's counters)
         else:
             for c in counters[1:]:
                 complete = np.intersect1d(complete, c, assume_unique=True)

@@ -2,6 +2,7 @@
 longer than a read block, garbage between containers, nonsense follow options. Each run
 keeps the promise (exit 0/1/2, one line, no traceback)."""
 
+import io
 import struct
 
 import can
@@ -77,3 +78,38 @@ def test_follow_options_that_cannot_work(tmp_path, argv):
     result = run_host(["decode", log, "-o", tmp_path / "d.npz", *argv])
     assert_promise(result, (2,))
     assert not (tmp_path / "d.npz").exists()
+
+
+def test_a_log_of_a_thousand_line_layouts_reads_as_python_can_reads_it(tmp_path):
+    """Every line its own layout (the channel differs, equal lengths, CR LF here and there,
+    a timestamp past 2**53, a few damaged lines): more layouts than the candump reader
+    tries per block, so python-can's parser reads the rest; the frames are python-can's."""
+    from host_tools.canbus.candump_blocks import MAX_LAYOUTS, CandumpBlocks
+    from host_tools.canbus.frames import FrameBlock, concatenate
+
+    lines = []
+    for i, msg in enumerate(imu_stream(300, "classic")):
+        msg.channel = f"c{i:04d}"
+        lines.append(f"({msg.timestamp + 1.7e9:f}) c{i:04d} {msg.arbitration_id:03X}#{msg.data.hex().upper()} R")
+    lines[7] = "(9007199254.740993) c0007 010#00"               # 2**53 + 1 as an integer of digits
+    lines[11] = lines[11].replace("#", "#Z")                      # damaged: python-can rejects it
+    text = "".join(line + ("\r\n" if i % 3 == 0 else "\n") for i, line in enumerate(lines))
+    path = tmp_path / "layouts.log"
+    path.write_bytes(text.encode())
+    assert len(lines) > 2 * MAX_LAYOUTS
+    reader = CandumpBlocks(path)
+    got = concatenate(list(reader))
+    ref = []
+    for line in text.splitlines():
+        try:
+            ref.extend(can.CanutilsLogReader(io.StringIO(line + "\n")))
+        except ValueError:
+            pass
+    ref = FrameBlock.from_messages(ref)
+    assert len(got) == len(ref) == len(lines) - 1 and len(reader.damaged) == 1
+    for name in ("timestamp_s", "arbitration_id", "flags", "dlc", "length"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    np.testing.assert_array_equal(got.payload, ref.payload)
+    result = run_host(["decode", path, "-o", tmp_path / "d.npz"])
+    assert_promise(result, (1,))                                  # the damaged line: decode_damaged
+    assert np.load(tmp_path / "d.npz")["decode_damaged"] == 1

@@ -3,9 +3,9 @@ against the vectorised ones on the same logs; `rins-host decode` end to end, as 
 process, against a hand-written loop of python-can's LogReader and cantools'
 Message.decode; start-up and import time; peak memory and speed on a 24-hour log.
 
-    .venv/bin/python bench/bench_decode.py                 # everything: 10-min logs, a 24-h log
+    .venv/bin/python bench/bench_decode.py                 # everything: 10-min logs, 10 min to 24 h memory
     .venv/bin/python bench/bench_decode.py --quick         # 2-min logs, a 1-h log, for iterating
-    .venv/bin/python bench/bench_decode.py --memory-only --hours 24
+    .venv/bin/python bench/bench_decode.py --memory-only   # the memory series: 10 min, 1 h, 4 h, 24 h
 
 Logs are synthetic classic IMU streams at 200 Hz (4 frames a sample, ImuSync every 20
 samples), written by python-can's own writers (the 10-minute ones through the host's
@@ -49,6 +49,7 @@ from host_tools.traffic.decode.decoder import decode_log  # noqa: E402
 from tests.helpers.synth_frames import encoded_frame, imu_payloads, imu_stream  # noqa: E402
 
 RATE_HZ = 200
+EPOCH_S = 1_797_000_000.0   # 2026-12-13: a recording's timestamps (16 digits in a candump line)
 SAMPLES_PER_BLOCK = 96_000  # a multiple of 16 ImuSync periods (20 samples): its 4-bit Counter restarts at 0
 SYNC_EVERY = 20
 
@@ -82,13 +83,14 @@ def batch_vs_cantools(n_frames: int) -> None:
         print(f"{fmt:<8}{frames / cantools_s:>20,.0f}{frames / batch_s:>18,.0f}{cantools_s / batch_s:>8.0f}x")
 
 
-def write_log(path: Path, minutes: float, fmt: str = "classic") -> int:
-    """A synthetic IMU log of ``minutes`` at 200 Hz (plus ImuSync), written block by block."""
+def write_log(path: Path, minutes: float, fmt: str = "classic", t0: float = 0.0) -> int:
+    """A synthetic IMU log of ``minutes`` at 200 Hz (plus ImuSync), written block by block;
+    timestamps from ``t0`` s (a recording from a bus has them since 1970: ``EPOCH_S``)."""
     total = int(minutes * 60 * RATE_HZ)
     written = 0
     with LogRecorder(path) as recorder:
         for first in range(0, total, SAMPLES_PER_BLOCK):
-            for msg in imu_stream(min(SAMPLES_PER_BLOCK, total - first), fmt, first=first, seed=first):
+            for msg in imu_stream(min(SAMPLES_PER_BLOCK, total - first), fmt, first=first, seed=first, t0=t0):
                 recorder.on_message_received(msg)
         written = recorder.frames_written
     return written
@@ -194,19 +196,21 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}")
     logs = {}
-    for suffix in (".blf", ".log"):
-        log = directory / f"e2e{suffix}"
-        frames = write_log(log, minutes)
-        logs[suffix] = log
+    for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S)):
+        log = directory / f"e2e{'_epoch' if t0 else ''}{suffix}"
+        frames = write_log(log, minutes, t0=t0)
+        if not t0:
+            logs[suffix] = log
         python_can_s, n = _best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
         vector_s, m = _best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
         assert n == m == frames
         today_s, today = _best_s(lambda: decode_log(log, directory / "today.npz", db, python_can=True), repeats)
         decode_s, vector = _best_s(lambda: decode_log(log, directory / "vector.npz", db), repeats)
         assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
-        print(f"{suffix:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
+        print(f"{label:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
               f"{python_can_s / vector_s:>6.1f}x{frames / today_s:>16,.0f}{frames / decode_s:>17,.0f}"
               f"{today_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x")
+    print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has")
     return logs
 
 
@@ -303,28 +307,41 @@ _MEASURE = """
 import re, sys, time
 from host_tools.contract.dbc import load_database
 from host_tools.traffic.decode.decoder import decode_log
+def status_kib(key):
+    with open("/proc/self/status") as status:
+        return re.search(key + r":\\s+(\\d+) kB", status.read()).group(1)
+db = load_database()
+before_kib = status_kib("VmRSS")
 start = time.perf_counter()
-summary = decode_log(sys.argv[1], sys.argv[2], load_database())
+summary = decode_log(sys.argv[1], sys.argv[2], db)
 seconds = time.perf_counter() - start
-with open("/proc/self/status") as status:
-    peak_kib = re.search(r"VmHWM:\\s+(\\d+) kB", status.read()).group(1)
-print(summary.frames_read, summary.samples, seconds, peak_kib)
+print(summary.frames_read, summary.samples, seconds, before_kib, status_kib("VmHWM"))
 """
 
 
-def peak_memory(hours_list: list[float], directory: Path) -> None:
-    print(f"== rins-host decode's own process on long classic IMU logs (.blf, 200 Hz), output .npz ({load()})")
-    print(f"{'log hours':>10}{'frames':>12}{'samples':>11}{'decode s':>10}{'frames/s':>12}{'peak RSS MiB':>14}"
-          f"{'npz MiB':>10}")
+def peak_memory(hours_list: list[float], directory: Path, mmap_threshold: int | None = None) -> None:
+    """Peak RSS of decode_log by log length. ``mmap_threshold``: glibc's M_MMAP_THRESHOLD for the
+    child (``MALLOC_MMAP_THRESHOLD_``), which turns off its dynamic threshold: every large array
+    is then mmapped and returned on free, so heap fragmentation does not add to the peak."""
+    env = dict(os.environ)
+    if mmap_threshold is not None:
+        env["MALLOC_MMAP_THRESHOLD_"] = str(mmap_threshold)
+    print("== decode_log in a process of its own on long classic IMU logs (.blf, 200 Hz), output .npz: "
+          "RSS once imported and the DBC loaded, and the process's peak RSS (VmHWM)"
+          + ("" if mmap_threshold is None else f"; glibc's mmap threshold fixed at {mmap_threshold} bytes "
+             "(MALLOC_MMAP_THRESHOLD_)"))
+    print(f"{'log hours':>10}{'frames':>12}{'samples':>11}{'decode s':>10}{'frames/s':>12}{'start MiB':>11}"
+          f"{'peak RSS MiB':>14}{'npz MiB':>10}  load average at the end")
     for hours in hours_list:
         log = directory / f"mem{hours:g}.blf"
         out = directory / f"mem{hours:g}.npz"
         write_blf_fast(log, hours * 60)
-        result = subprocess.run([sys.executable, "-c", _MEASURE, str(log), str(out)], cwd=REPO,
+        result = subprocess.run([sys.executable, "-c", _MEASURE, str(log), str(out)], cwd=REPO, env=env,
                                 capture_output=True, text=True, timeout=4 * 3600, check=True)
-        frames, samples, seconds, rss_kib = result.stdout.split()
+        frames, samples, seconds, start_kib, peak_kib = result.stdout.split()
         print(f"{hours:>10g}{int(frames):>12}{int(samples):>11}{float(seconds):>10.1f}"
-              f"{int(frames) / float(seconds):>12,.0f}{int(rss_kib) / 1024:>14.0f}{out.stat().st_size / 2**20:>10.0f}")
+              f"{int(frames) / float(seconds):>12,.0f}{int(start_kib) / 1024:>11.0f}{int(peak_kib) / 1024:>14.0f}"
+              f"{out.stat().st_size / 2**20:>10.0f}  {load().removeprefix('load average ')}", flush=True)
         log.unlink()
         out.unlink()
 
@@ -335,9 +352,11 @@ def main() -> None:
     parser.add_argument("--memory-only", action="store_true", help="only the long-log table")
     parser.add_argument("--no-long", action="store_true", help="everything but the long-log table")
     parser.add_argument("--hours", type=float, nargs="+", metavar="H",
-                        help="log lengths of the long-log table (default 0.1667 24; --quick 1)")
+                        help="log lengths of the long-log table (default 0.1667 1 4 24; --quick 1)")
+    parser.add_argument("--mmap-threshold", type=int, metavar="BYTES",
+                        help="the long-log table with glibc's mmap threshold fixed (e.g. 131072)")
     args = parser.parse_args()
-    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 24], 3)
+    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 1, 4, 24], 3)
     hours = args.hours or hours
     with tempfile.TemporaryDirectory(prefix="bench_decode.") as tmp:
         if not args.memory_only:
@@ -347,7 +366,7 @@ def main() -> None:
             mf4_reader(minutes, Path(tmp), repeats)
             check_fast_writer(Path(tmp), 1)
         if not args.no_long:
-            peak_memory(hours, Path(tmp))
+            peak_memory(hours, Path(tmp), args.mmap_threshold)
 
 
 if __name__ == "__main__":

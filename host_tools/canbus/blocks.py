@@ -33,7 +33,7 @@ from host_tools.canbus.formats import read_suffix
 from host_tools.canbus.frames import FrameBlock
 from host_tools.canbus.message_blocks import MessageBlocks
 from host_tools.canbus.mf4_blocks import Mf4Blocks
-from host_tools.canbus.rotated import FollowedSet, SetStream, check_log
+from host_tools.canbus.rotated import FollowedSet, SetStream, check_log, earlier_parts
 from host_tools.exceptions import UsageError
 
 VECTORISED = {".blf": BlfBlocks, ".log": CandumpBlocks, ".mf4": Mf4Blocks}
@@ -44,12 +44,16 @@ BLF_HEADER_BYTES = 144      # python-can's FILE_HEADER_SIZE: the header (padded)
 def open_log(path: str | Path, follow: Follow | None = None, python_can: bool = False):
     """The FrameBlocks of the log at ``path`` (see the module docstring).
 
-    ``follow``: decode a log still being written (FOLLOWABLE formats only); ``python_can``:
+    ``follow``: decode a log still being written (FOLLOWABLE formats only; one not there yet is
+    waited for as the follow's idle time allows), a rotating set into each next file; ``python_can``:
     read with python-can's reader whatever the format (the reference path).
     UsageError for an unsupported suffix or a missing file.
     """
     path = Path(path)
     suffix = read_suffix(path)
+    if follow is not None:       # a recording not started yet (the recorder's first frame makes the log)
+        while not path.exists() and not earlier_parts(path) and path.parent.is_dir() and follow.wait():
+            pass
     files, problem = check_log(path)
     reader = MessageBlocks if python_can or suffix not in VECTORISED else VECTORISED[suffix]
     if follow is not None:

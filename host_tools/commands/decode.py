@@ -30,7 +30,8 @@ def add_arguments(parser) -> None:
                              "cuts the .npz of a long log to about a third (FD: two fifths)")
     parser.add_argument("--follow", action="store_true",
                         help="the log is still being written (.blf, .log): decode it block by block as it grows, "
-                             "and a recording made with record --rotate into each next file as it rotates, "
+                             "and a recording made with record --rotate into each next file as it rotates (a log "
+                             "not there yet is waited for up to --idle seconds), "
                              "until it stops growing for --idle seconds or Ctrl-C / SIGTERM, then write OUT")
     parser.add_argument("--idle", type=number(float, 0, 86_400, low_open=True), default=DEFAULT_IDLE_S, metavar="S",
                         help=f"with --follow: the recording has ended after S s without growth (default "

@@ -262,3 +262,27 @@ def test_follow_of_a_broken_set_says_what_broke_it(tmp_path):
     assert_promise(result, (1,))
     assert "part #001 of the set is missing" in result.err
     assert np.load(tmp_path / "g.npz")["imu_sample_counter"].size == per_file[0]
+
+
+def test_record_rotate_to_a_name_held_by_a_plain_log_or_a_folder(tmp_path, emulator):
+    """The base name holds a plain (never rotated) log: a rotating recording without a frame
+    leaves it byte for byte (exit 1), one with frames replaces it; a folder there is refused
+    in one line before the bus is opened."""
+    plain = tmp_path / "day.blf"
+    with can.BLFWriter(plain) as writer:
+        for msg in imu_stream(100, "classic"):
+            writer.on_message_received(msg)
+    before = plain.read_bytes()
+    result = run_host(["record", "-i", "virtual", "-c", "nobody-here", "-o", plain, "--duration", "0.3s",
+                       "--rotate", "20kB"])
+    assert_promise(result, (1,))
+    assert "the result is empty; the earlier file is kept" in result.err and plain.read_bytes() == before
+    channel, _ = emulator(speed=10.0)
+    result = run_host(["record", "-i", "virtual", "-c", channel, "-o", plain, "--duration", "1s", "--rotate", "40kB"])
+    assert_promise(result, (0,))
+    assert plain.read_bytes() != before and len(log_set(plain)) >= 2
+    (tmp_path / "dir.blf").mkdir()
+    result = run_host(["record", "-i", "virtual", "-c", channel, "-o", tmp_path / "dir.blf", "--rotate", "1MB"])
+    assert_promise(result, (2,))
+    assert "is a folder" in result.err
+    assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]

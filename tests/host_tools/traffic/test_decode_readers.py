@@ -131,14 +131,14 @@ def _append_slowly(path, frames, fmt_suffix, done: threading.Event, rotate=None)
         done.set()
 
 
-def assert_follow_equals_the_final_decode(tmp_path, log, frames, capsys, rotate=None):
+def assert_follow_equals_the_final_decode(tmp_path, log, frames, capsys, rotate=None, late_s=None):
     """decode --follow of ``log`` while a recorder writes ``frames`` to it equals the decode of
-    the finished log, every array."""
+    the finished log, every array (``late_s``: decode starts that long before the recorder)."""
     done = threading.Event()
-    writer = threading.Thread(target=_append_slowly, args=(log, frames, log.suffix, done, rotate))
+    writer = threading.Timer(late_s or 0.0, _append_slowly, args=(log, frames, log.suffix, done, rotate))
     writer.start()
     try:
-        while not log.exists():
+        while late_s is None and not log.exists():
             time.sleep(0.01)
         status = main(["decode", str(log), "-o", str(tmp_path / "live.npz"), "--follow", "--idle", "1.5"])
     finally:
@@ -170,6 +170,18 @@ def test_follow_decodes_a_rotating_recording_into_each_next_file(tmp_path, suffi
     assert_follow_equals_the_final_decode(tmp_path, log, list(imu_stream(4000, "classic", t0=time.time())), capsys,
                                           rotate=("size", rotate_bytes))
     assert len(log_set(log)) >= 4
+
+
+def test_follow_waits_for_a_recording_that_has_not_started(tmp_path, capsys):
+    """The recorder makes the log at its first frame: decode --follow started first waits for it
+    (up to --idle); a log that never comes is one line, exit 2, after the idle time."""
+    log = tmp_path / "later.log"
+    assert_follow_equals_the_final_decode(tmp_path, log, list(imu_stream(4000, "classic", t0=time.time())), capsys,
+                                          rotate=("size", 40_000), late_s=0.8)
+    start = time.monotonic()
+    assert main(["decode", str(tmp_path / "never.log"), "-o", str(tmp_path / "n.npz"), "--follow",
+                 "--idle", "0.5"]) == 2
+    assert time.monotonic() - start >= 0.5 and "no such log file" in capsys.readouterr().err
 
 
 _PROBE = """

@@ -32,8 +32,12 @@ How it is fast: the containers of a group (``GROUP_BYTES`` of data) are decompre
 and joined; every ``LOBJ`` in the joined data is found with numpy, and when each one
 starts where the one before it ends (up to python-can's 4 padding bytes) that is the
 object chain, checked for all objects at once; the fields are then gathered with
-array indexing. Where the check fails (a payload that happens to hold ``LOBJ``, an
-odd object), the chain is walked object by object with python-can's rules.
+array indexing (a run of objects of one size and kind, python-can's writer with frames
+of one kind, as a strided view of the data, no search and no copy). Where the check
+fails (a payload that happens to hold ``LOBJ``, an odd object), the chain is walked
+object by object with python-can's rules. Three stages run on threads of their own
+(``canbus.prefetch``): the file and zlib, the object stream, and the caller (the
+decoder); zlib and numpy release the GIL, so on two cores they overlap.
 
 Damage (issue 16): a container zlib rejects, or whose object chain breaks, is skipped
 and recorded in ``damaged`` (the reader finds the first whole object of the next
@@ -48,15 +52,17 @@ from __future__ import annotations
 import datetime
 import os
 import struct
-import zlib
 from collections.abc import Iterator
+from contextlib import closing
 from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
+from zlib_ng import zlib_ng
 
 from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
+from host_tools.canbus.prefetch import prefetch
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
 OBJ_HEADER_BASE = struct.Struct("<4sHHLL")             # signature, header size, version, size, type
@@ -67,8 +73,10 @@ CAN_MSG_EXT = 0x80000000
 CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)  # python-can util
 # record size after the object headers, per type (python-can's CAN_MSG_STRUCT and friends)
 RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
-FIELD_BYTES = 80           # every record field read lies within this many bytes of the object start
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together
+CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
+BLOCK_QUEUE = 2             # blocks parsed ahead of the caller
+_DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
 _LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
 
@@ -80,6 +88,13 @@ def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
                                  systemtime[6], systemtime[7] * 1000, tzinfo=datetime.timezone.utc).timestamp()
     except ValueError:
         return 0
+
+
+def inflate(data) -> bytes:
+    """A container's zlib data as python-can reads it, ``zlib.decompressobj().decompress(data)``
+    (as far as the data goes when it is cut short), by zlib-ng: the same output and errors
+    (zlib_ng.error, with zlib's text), about 1.5x faster."""
+    return zlib_ng.decompressobj().decompress(data)
 
 
 def _rows(arr: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
@@ -99,7 +114,8 @@ class BlfBlocks:
     """Iterate a .blf file as FrameBlocks (see the module docstring).
 
     ``follow``: wait for a file still being written (``Follow``); ``damaged``: the
-    skipped stretches, filled while iterating; ``frames``: frames yielded so far.
+    skipped stretches, filled while iterating; ``frames``: frames parsed so far (the
+    parse runs up to ``BLOCK_QUEUE`` blocks ahead of the caller).
     """
 
     def __init__(self, path: str | Path, follow: Follow | None = None, group_bytes: int = GROUP_BYTES):
@@ -114,12 +130,45 @@ class BlfBlocks:
         self._resync = False        # the next data starts after a damaged container
         self._pending: list[bytes] = []
         self._pending_at: list[int] = []   # file offset of each pending container
+        self._pending_bytes = 0
+
+    def __iter__(self) -> Iterator[FrameBlock]:
+        # three stages on their own threads: the file and zlib, the object stream, the caller
+        return prefetch(self._blocks(), BLOCK_QUEUE)
+
+    # -- the object stream: containers' data to FrameBlocks -------------------------
+    def _blocks(self) -> Iterator[FrameBlock]:
+        """The frames of the containers ``_containers`` reads, in groups of ``group_bytes``."""
+        problem = None
+        with closing(prefetch(self._containers(), CONTAINER_QUEUE)) as containers:
+            for kind, pos, payload in containers:
+                if kind == _DATA:
+                    self._pending.append(payload)
+                    self._pending_at.append(pos)
+                    self._pending_bytes += len(payload)
+                    if self._pending_bytes >= self.group_bytes:
+                        yield from self._flush()
+                elif kind == _FLUSH:
+                    yield from self._flush()
+                elif kind == _CUT:
+                    problem = payload
+                else:                       # damage: what was read before it first, then start afresh
+                    yield from self._flush()
+                    self._damage(pos, kind, payload)
+                    if kind == "container":
+                        self._tail, self._resync = b"", True
+        yield from self._flush()
+        if problem:
+            raise LogReadError(self.frames, self.last_time_s, problem)
 
     # -- the file: top-level objects ---------------------------------------------
-    def __iter__(self) -> Iterator[FrameBlock]:
+    def _containers(self) -> Iterator[tuple[str, int, bytes | str | None]]:
+        """The file's log containers, decompressed, as (``_DATA``, file offset, data), with
+        (``_FLUSH``, ...) where a followed file has no more data yet, ("container" or
+        "bytes", offset, reason) for a damaged stretch, (``_CUT``, offset, reason) last for a
+        file cut short."""
         with self.path.open("rb") as f:
             pos = self._read_header(f)
-            problem = None
             while True:
                 f.seek(pos)
                 base = f.read(OBJ_HEADER_BASE.size)
@@ -127,44 +176,41 @@ class BlfBlocks:
                     if (yield from self._wait()):
                         continue
                     if base:
-                        problem = f"BLF object header at byte {pos} cut short (recorder killed or file truncated)"
-                    break
+                        yield _CUT, pos, f"BLF object header at byte {pos} cut short (recorder killed or file " \
+                                         "truncated)"
+                    return
                 signature, _, _, obj_size, obj_type = OBJ_HEADER_BASE.unpack(base)
                 if signature != b"LOBJ" or obj_size < OBJ_HEADER_BASE.size:
                     found = self._next_container(f, pos + 1)
                     if found is None and (yield from self._wait()):
                         continue
-                    yield from self._flush()
-                    self._damage(pos, "bytes", f"no BLF object at byte {pos}; skipped "
-                                 + ("to the end of the file" if found is None else f"{found - pos} bytes"))
+                    yield "bytes", pos, (f"no BLF object at byte {pos}; skipped "
+                                         + ("to the end of the file" if found is None else f"{found - pos} bytes"))
                     if found is None:
-                        break
+                        return
                     pos = found
                     continue
                 # never more than the file holds (a damaged size field may say 4 GiB)
                 available = os.fstat(f.fileno()).st_size - pos - OBJ_HEADER_BASE.size
                 body = f.read(max(0, min(obj_size - OBJ_HEADER_BASE.size, available)))
-                if len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4:
-                    if (yield from self._wait()):
-                        continue
-                    problem = f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
+                cut = len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4
+                if cut and (yield from self._wait()):
+                    continue
                 if obj_type == LOG_CONTAINER:
-                    yield from self._container(pos, body, cut=problem is not None)
-                if problem:
-                    break
+                    yield from self._container(pos, body, cut)
+                if cut:
+                    yield _CUT, pos, f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
+                    return
                 if self.follow:
                     self.follow.grew()
                 pos += obj_size + obj_size % 4
-            yield from self._flush()
-        if problem:
-            raise LogReadError(self.frames, self.last_time_s, problem)
 
-    def _wait(self) -> Iterator[FrameBlock]:
-        """At the end of the data so far: following, yield what is pending and wait for more
-        (True: look again); else False."""
+    def _wait(self) -> Iterator[tuple[str, int, None]]:
+        """At the end of the data so far: following, have what is pending parsed and wait
+        for more (True: look again); else False."""
         if self.follow is None:
             return False
-        yield from self._flush()
+        yield _FLUSH, 0, None
         return self.follow.wait()
 
     def _read_header(self, f) -> int:
@@ -205,40 +251,31 @@ class BlfBlocks:
     def _damage(self, offset: int, what: str, reason: str) -> None:
         self.damaged.append(Damage(offset, self.frames, what, reason))
 
-    def _container(self, pos: int, body: bytes, cut: bool) -> Iterator[FrameBlock]:
+    @staticmethod
+    def _container(pos: int, body: bytes, cut: bool) -> Iterator[tuple[str, int, bytes | str]]:
+        """One log container's data (zlib releases the GIL: this runs beside the parse)."""
         if len(body) < 16:  # no room for the container header (python-can fails to unpack it)
             if not cut:
-                yield from self._flush()
-                self._damage(pos, "container", f"BLF container at byte {pos}: {len(body)}-byte container header")
-                self._tail, self._resync = b"", True
+                yield "container", pos, f"BLF container at byte {pos}: {len(body)}-byte container header"
             return
         method = int.from_bytes(body[:2], "little")
-        data = body[16:]
+        data = memoryview(body)[16:]
         if method == NO_COMPRESSION:
-            raw = data
+            yield _DATA, pos, data
         elif method == ZLIB_DEFLATE:
             try:
-                raw = zlib.decompressobj().decompress(data)
-            except zlib.error as exc:
-                yield from self._flush()
-                self._damage(pos, "container", f"BLF container at byte {pos}: zlib: {exc}")
-                self._tail, self._resync = b"", True
-                return
-        else:
-            return  # python-can warns "Unknown compression method" and skips it
-        self._pending.append(raw)
-        self._pending_at.append(pos)
-        if sum(map(len, self._pending)) >= self.group_bytes:
-            yield from self._flush()
+                yield _DATA, pos, inflate(data)
+            except zlib_ng.error as exc:
+                yield "container", pos, f"BLF container at byte {pos}: zlib: {exc}"
+        # else python-can warns "Unknown compression method" and skips it
 
-    # -- the object stream ---------------------------------------------------------
     def _flush(self) -> Iterator[FrameBlock]:
         """Parse the pending containers' data (behind the carried tail) and yield its frames."""
         if not self._pending:
             return
         parts, at = self._pending, self._pending_at
-        self._pending, self._pending_at = [], []
-        buf = self._tail + b"".join(parts)
+        self._pending, self._pending_at, self._pending_bytes = [], [], 0
+        buf = b"".join([self._tail, *parts])
         ends = len(self._tail) + np.cumsum([len(p) for p in parts])
         arr = np.frombuffer(buf, np.uint8)
         start = 0
@@ -248,22 +285,23 @@ class BlfBlocks:
             if start is None:
                 self._tail = b""
                 return
-        offsets, stop, problem = _object_chain(arr, start)
+        offsets, stop, problem, run = _object_chain(arr, start)
         if problem is not None:
             # the chain breaks inside the container holding byte ``stop``: skip the rest of it
             k = int(np.searchsorted(ends, stop, side="right"))
             k = min(k, len(parts) - 1)
-            block = _stream_records(arr, offsets, ends, self._start_s)
+            block = _stream_records(arr, offsets, ends, self._start_s, run)
             yield from self._emit(block)
             self._damage(at[k], "container", f"BLF container at byte {at[k]}: {problem}")
             rest = parts[k + 1:]
             self._tail, self._resync = b"", True
             if rest:
                 self._pending, self._pending_at = rest, at[k + 1:]
+                self._pending_bytes = sum(map(len, rest))
                 yield from self._flush()
             return
         self._tail = buf[stop:]
-        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s))
+        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s, run))
 
     def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:
         if len(block):
@@ -274,11 +312,11 @@ class BlfBlocks:
 
 def _candidates(arr: np.ndarray, start: int) -> np.ndarray:
     """Offsets (>= start) of every b"LOBJ" in ``arr``, sorted."""
-    n = arr.size
-    found = [np.flatnonzero(np.frombuffer(arr, "<u4", count=(n - k) // 4, offset=k) == _LOBJ_U32) * 4 + k
+    tail = arr[start:]
+    n = tail.size
+    found = [np.flatnonzero(np.frombuffer(tail, "<u4", count=(n - k) // 4, offset=k) == _LOBJ_U32) * 4 + k
              for k in range(4) if n - k >= 4]
-    at = np.sort(np.concatenate(found)) if found else np.empty(0, np.int64)
-    return at[at >= start].astype(np.int64)
+    return (np.sort(np.concatenate(found)) if found else np.empty(0, np.int64)).astype(np.int64) + start
 
 
 def _base_headers(arr: np.ndarray, c: np.ndarray):
@@ -311,10 +349,11 @@ def _first_object(arr: np.ndarray) -> int | None:
     return int(c[good[0]]) if good.size else None
 
 
-def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
+def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int]:
     """The objects of the stream from ``start``: (their offsets, where the unparsed rest
-    starts, a problem or None). The rest is an object continued by the next container,
-    as python-can carries it; a problem is where python-can raises BLFParseError."""
+    starts, a problem or None, how many of the first offsets are one run of objects of one
+    kind and size checked back to back). The rest is an object continued by the next
+    container, as python-can carries it; a problem is where python-can raises BLFParseError."""
     n = arr.size
     uniform = _uniform_chain(arr, start)
     if uniform is not None:
@@ -333,12 +372,12 @@ def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | N
             offsets = c[:count]
             stop = int(nxt[count - 1]) if count else start
             if count == c.size and stop + 8 <= n:
-                return offsets, stop, "could not find the next object"
-            return offsets, stop, None
-    return _walk(arr, start)
+                return offsets, stop, "could not find the next object", 0
+            return offsets, stop, None, 0
+    return (*_walk(arr, start), 0)
 
 
-def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None] | None:
+def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int] | None:
     """``_object_chain`` when the objects from ``start`` lie back to back at one size and
     kind (python-can's writer with frames of one kind): checked on a strided view, no
     search; None when they do not."""
@@ -355,8 +394,8 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     if int(_headers(rows[:1])[4][0]) > size:
         return None
     stop = start + count * size
-    rest, stop, problem = _object_chain(arr, stop) if stop + 8 <= n else (np.empty(0, np.int64), stop, None)
-    return np.concatenate([start + size * np.arange(count, dtype=np.int64), rest]), stop, problem
+    rest, stop, problem, _ = _object_chain(arr, stop) if stop + 8 <= n else (np.empty(0, np.int64), stop, None, 0)
+    return np.concatenate([start + size * np.arange(count, dtype=np.int64), rest]), stop, problem, count
 
 
 def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
@@ -383,68 +422,84 @@ def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
         pos = at + obj_size
 
 
-def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float) -> FrameBlock:
-    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields)."""
+def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float,
+                    run: int = 0) -> FrameBlock:
+    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields);
+    ``run``: how many of the first are known to be one kind and size back to back."""
     if offsets.size == 0:
         return FrameBlock.empty()
     stride = int(offsets[1] - offsets[0]) if offsets.size > 1 else 0
-    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (np.diff(offsets) == stride).all():
+    known = run == offsets.size
+    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (known or (np.diff(offsets) == stride).all()):
         # objects back to back at one size: a strided view of the buffer, no copy
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
-        if (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
-            header_size, version, obj_size, obj_type, needed = (np.repeat(a, offsets.size) for a in _headers(rows[:1]))
-            if obj_type[0] in RECORD_BYTES and obj_type[0] != CAN_FD_MESSAGE_64 and version[0] in (1, 2) \
-                    and needed[0] <= stride:
+        if known or (rows[:, :16].view("<u8") == rows[0, :16].view("<u8")).all():   # one kind of object
+            header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
+            if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
     header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets)
     keep = np.isin(obj_type, list(RECORD_BYTES)) & ((version == 1) | (version == 2))
     if not keep.any():
         return FrameBlock.empty()
-    o = offsets[keep]
-    # rows wide enough for every field, the FD data, and the FD64 data python-can may read past its object
-    width = max(int(needed[keep].max()), FIELD_BYTES)
-    width += 255 if (obj_type[keep] == CAN_FD_MESSAGE_64).any() else 64 if (obj_type[keep] == CAN_FD_MESSAGE).any() else 0
-    rows = _rows(arr, o, width)
-    return _records(rows, o, obj_type[keep], version[keep], obj_size[keep], header_size[keep], ends, start_s)
+    o, obj_type, version, obj_size, header_size = (a[keep] for a in (offsets, obj_type, version, obj_size,
+                                                                     header_size))
+    kind = obj_type.astype(np.int64) * 4 + version
+    kinds = np.unique(kind).tolist()
+    parts = []
+    for key in kinds:       # each kind of record gathered at its own width
+        index = np.flatnonzero(kind == key) if len(kinds) > 1 else slice(None)
+        t, v = divmod(key, 4)
+        at, d = o[index], 32 if v == 1 else 40
+        width = d + RECORD_BYTES[t]
+        if t == CAN_FD_MESSAGE_64:   # and the valid data bytes, which python-can may read past the object
+            width += int(arr[at + d + 2].max())
+        parts.append((index, _records(_rows(arr, at, width), at, t, v, obj_size[index], header_size[index], ends,
+                                      start_s)))
+    return parts[0][1] if len(parts) == 1 else _merged(parts, o.size)
 
 
-def _records(rows, o, obj_type, version, obj_size, header_size, ends, start_s) -> FrameBlock:
-    """The FrameBlock of CAN objects whose bytes start each row of ``rows`` (types in RECORD_BYTES)."""
-    m = len(rows)
+def _merged(parts: list[tuple[np.ndarray, FrameBlock]], m: int) -> FrameBlock:
+    """One block of ``m`` frames from blocks of the frames at each ``index``."""
+    width = max(block.payload.shape[1] for _, block in parts)
+    fields = {name: np.empty(m, dtype) for name, dtype in (("timestamp_s", np.float64), ("arbitration_id", np.uint32),
+                                                            ("flags", np.uint8), ("dlc", np.int64),
+                                                            ("length", np.int64))}
+    payload = np.zeros((m, width), np.uint8)
+    for index, block in parts:
+        for name, values in fields.items():
+            values[index] = getattr(block, name)
+        payload[index, : block.payload.shape[1]] = block.payload
+    return FrameBlock(payload=payload, **fields)
+
+
+def _records(rows: np.ndarray, o: np.ndarray, obj_type: int, version: int, obj_size, header_size, ends: np.ndarray,
+             start_s: float) -> FrameBlock:
+    """The FrameBlock of CAN objects of one type and header version whose bytes start each row
+    of ``rows``; ``o``: their offsets in the stream, ``obj_size`` and ``header_size``: their
+    header fields (arrays or one value for all)."""
     ts = _field(rows, 24, "<u8")
     ten_us = _field(rows, 16, "<u4") == 1
     rel = ts.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
     for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
         rel[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
-    timestamp = rel + start_s
-    can_id = np.zeros(m, np.uint32)
-    flags = np.zeros(m, np.uint8)
-    dlc = np.zeros(m, np.int64)
-    length = np.zeros(m, np.int64)
-    groups = []
-    one_kind = obj_type.min() == obj_type.max() and version.min() == version.max()
-    kinds = [obj_type[0]] if one_kind else np.unique(obj_type).tolist()
-    for t in kinds:
-        for v in ([version[0]] if one_kind else np.unique(version[obj_type == t]).tolist()):
-            mask = None if one_kind else (obj_type == t) & (version == v)
-            index = slice(None) if one_kind else np.flatnonzero(mask)
-            group = rows if one_kind else rows[index]
-            d = 32 if v == 1 else 40
-            groups.append((index, *_record_fields(t, group[:, d:], o[index], d, obj_size[index],
-                                                  header_size[index], ends)))
-    for index, f_id, f_flags, f_dlc, f_length, _, _ in groups:
-        can_id[index], flags[index], dlc[index], length[index] = f_id, f_flags, f_dlc, f_length
-    payload = np.zeros((m, int(length.max())), np.uint8)
-    for index, _, _, _, f_length, data, avail in groups:
-        width = min(data.shape[1], payload.shape[1])
-        avail = np.minimum(avail, f_length)
-        if avail.size and avail.min() >= width:
-            payload[index, :width] = data[:, :width]
-        else:
-            payload[index, :width] = np.where(np.arange(width) < avail[:, None], data[:, :width], 0)
-    ext = (can_id & np.uint32(CAN_MSG_EXT)) != 0
-    flags |= ext.view(np.uint8) * EXTENDED
-    return FrameBlock(timestamp, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, payload)
+    d = 32 if version == 1 else 40
+    f_id, f_flags, dlc, length, data, avail = _record_fields(obj_type, rows[:, d:], o, d, obj_size, header_size, ends)
+    can_id, flags = np.asarray(f_id, np.uint32), np.array(f_flags, np.uint8)
+    dlc, length = np.asarray(dlc, np.int64), np.asarray(length, np.int64)
+    flags |= ((can_id & np.uint32(CAN_MSG_EXT)) != 0).view(np.uint8) * EXTENDED
+    return FrameBlock(rel + start_s, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, _payload(data, length, avail))
+
+
+def _payload(data: np.ndarray, length: np.ndarray, avail: np.ndarray) -> np.ndarray:
+    """(m, the longest ``length``) bytes: row i's first min(avail, length) bytes of ``data``, zeros after."""
+    width = int(length.max()) if length.size else 0
+    avail = np.minimum(avail, length)
+    have = min(data.shape[1], width)
+    if have == width and (avail.size == 0 or avail.min() >= width):
+        return np.ascontiguousarray(data[:, :width])
+    out = np.zeros((len(data), width), np.uint8)
+    out[:, :have] = np.where(np.arange(have) < avail[:, None], data[:, :have], 0)
+    return out
 
 
 def _fd_dlc(code: np.ndarray) -> np.ndarray:
@@ -462,9 +517,11 @@ def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: 
     field; ``ends``: where each container's data ends in the stream."""
     if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):        # channel H, flags B, dlc B, id L, data 8s
         bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1").astype(np.int64)
-        remote = (bus_flags & 0x80) != 0
-        flags = np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX)
-        length = np.where(remote, 0, np.minimum(code, 8))
+        remote = bus_flags >> 7
+        flags = remote * REMOTE | (~bus_flags & 1) * RX
+        length = np.minimum(code, 8)
+        if remote.any():
+            length[remote.view(bool)] = 0
         return _field(rec, 4, "<u4"), flags, code, length, rec[:, 8:16], length
     if obj_type == CAN_ERROR_EXT:                       # channel H, length H, flags L, ecc B, pos B, dlc B, x,
         code = _field(rec, 10, "u1").astype(np.int64)  # frame length L, id L, ext flags H, 2x, data 8s

@@ -4,10 +4,12 @@ Everything here follows the DBC (``dbc/rins_gimbal.dbc``) and nothing else:
 
 - every host frame (HostCommand, SeqUpload*, HostHeartbeat) carries its own 4-bit
   Counter, +1 per frame of that message, and its Crc sealed by ``host_tools.contract.e2e``;
-- every command frame is answered by exactly one CommandAck naming AckedId and
-  AckedCounter; ``DeviceLink.command`` waits for that one ack (other acks, and acks
-  that fail their CRC, are not it) and raises ``CommandError`` on a rejection or
-  when none comes within the timeout (naming the command waited for);
+- every command frame is answered by exactly one CommandAck naming AckedId,
+  AckedCounter and CommandCode; ``DeviceLink.command`` waits for that one ack (other
+  acks, acks that fail their CRC, and an ack with the same id and counter for another
+  command, e.g. a late answer to a previous session's frame, are not it) and raises
+  ``CommandError`` on a rejection or when none comes within the timeout (naming the
+  command waited for);
 - a device ignores the first frame of a message whose Counter is out of step with the
   last one it received (a new host session starts its counters at 0) and takes its
   counter as the new reference (firmware_sim.protocol.HostFrameReceiver; AUTOSAR E2E
@@ -148,6 +150,8 @@ class DeviceLink(can.Listener):
         self._handlers = {"CommandAck": self._on_ack, "Identity": self._on_identity,
                           "GimbalStatus": self._on_gimbal_status}
         self._ids = {m.name: m.frame_id for m in db.messages}
+        ack_codes = db.get_message_by_name("CommandAck").get_signal_by_name("CommandCode").choices or {}
+        self._upload_ack_code = str(ack_codes.get(0, 0))     # CommandAck.CommandCode of an upload frame's ack
         self._tx_counters: dict[int, int] = {}
         self._counters_synced: set[str] = set()
         self._tap_lock = threading.Lock()
@@ -340,7 +344,7 @@ class DeviceLink(can.Listener):
         Returns
         -------
         Ack
-            The accepting CommandAck (AckedId and AckedCounter of this frame).
+            The accepting CommandAck (AckedId, AckedCounter and CommandCode of this frame).
 
         Raises
         ------
@@ -355,9 +359,11 @@ class DeviceLink(can.Listener):
         with self._cond:
             self._acks.clear()
         frame_id, counter = self.send(name, signals)
+        code = str(signals["CommandCode"]) if name == "HostCommand" else self._upload_ack_code
 
         def matching():
-            return next((a for a in self._acks if (a.acked_id, a.acked_counter) == (frame_id, counter)), None)
+            return next((a for a in self._acks
+                         if (a.acked_id, a.acked_counter, a.command_code) == (frame_id, counter, code)), None)
 
         ack = self.wait_for(matching, self.ack_timeout_s, f"CommandAck for {what} (counter {counter})")
         if not ack.accepted:

@@ -4,7 +4,8 @@ The steps, each a method of :class:`DeviceSession`, in the order ``run``, ``demo
 ``compare`` take them:
 
     prepare   Identity (checked against the host's DBC), heartbeat on, the device brought
-              to IDLE (CLEAR_FAULT from FAULT, STOP from RUNNING), SET_RATE / SET_DWELL
+              to IDLE (CLEAR_FAULT from FAULT once the motion a fault finishes has ended,
+              STOP from RUNNING), SET_RATE / SET_DWELL
     upload    SeqUploadBegin, the steps, SeqUploadCommit (each acknowledged)
     start     START_SEQUENCE; refused at this attitude (WRONG_START_ATTITUDE): HOME, wait
               for IDLE, START again
@@ -98,12 +99,22 @@ class DeviceSession:
         state, ack = str(status["State"]), None
         if state == "FAULT":
             self.notes.append("the device was in FAULT at the start: sent CLEAR_FAULT")
+            self._wait_holding()
             ack = link.host_command("CLEAR_FAULT")
         elif state == "RUNNING":
             self.notes.append("the device was RUNNING at the start: sent STOP")
             ack = link.host_command("STOP")
         link.wait_state(("IDLE",), self.stop_timeout_s(), after=ack)
         self.fault_mark = len(link.timeline.faults)   # what the device had before is not this session's
+
+    def _wait_holding(self) -> None:
+        """Wait for the motion a fault lets finish: CLEAR_FAULT is taken only holding (docs/firmware.md),
+        and a host that comes to a device just faulted (its last host died) finds it still rotating."""
+        def holding() -> bool:
+            status = self.link.timeline.last_status
+            return status is not None and str(status["Phase"]) != "ROTATING"
+
+        self.link.wait_for(holding, self.stop_timeout_s(), "the motion in progress to end before CLEAR_FAULT")
 
     def upload(self, motion_codes: Sequence[int], start_attitude: str) -> None:
         """Upload a sequence (each frame acknowledged; a rejection names the step)."""

@@ -59,11 +59,12 @@ def link_on():
         bus.shutdown()
 
 
-def _ack(db, msg, *, result=0, reason=0, step=255, counter_offset=0, corrupt=False):
+def _ack(db, msg, *, result=0, reason=0, step=255, counter_offset=0, corrupt=False, command_code=None):
     ack = db.get_message_by_name("CommandAck")
+    code = (msg.data[2] if msg.arbitration_id == 0x80 else 0) if command_code is None else command_code
     data = bytearray(ack.encode({"Crc": 0, "Counter": 0, "Result": result, "AckedId": msg.arbitration_id,
                                  "AckedCounter": ((msg.data[1] & 0x0F) + counter_offset) % 16,
-                                 "RejectReason": reason, "RejectStep": step, "CommandCode": msg.data[2]}))
+                                 "RejectReason": reason, "RejectStep": step, "CommandCode": code}))
     data = bytearray(seal(ack.frame_id, data))
     if corrupt:
         data[4] ^= 0x01
@@ -80,6 +81,21 @@ def test_command_waits_for_the_ack_with_its_own_id_and_counter(peer, link_on):
     ack = link.host_command("HOME")     # counter 0 went to the counter-sync frame (REQUEST_IDENTITY)
     assert ack.accepted and ack.acked_counter == 1 and ack.command_code == "HOME"
     assert link.host_command("HOME").acked_counter == 2
+
+
+def test_an_ack_with_the_same_id_and_counter_for_another_command_is_not_its_ack(peer, link_on):
+    """A new host session starts its counters again, so a late answer to a previous session's
+    frame can carry the id and counter of this one: in the loaded stress test a previous
+    host's START_SEQUENCE rejected FAULT_ACTIVE came back as "the device rejected
+    CLEAR_FAULT: FAULT_ACTIVE" (which the firmware never answers to CLEAR_FAULT)."""
+    db = load_database()
+    channel = unique_channel("h3")
+    clear_fault, start, fault_active = 4, 1, 14
+    peer(channel, lambda m: [_ack(db, m, result=1, reason=fault_active, command_code=start), _ack(db, m)]
+         if m.arbitration_id == 0x80 and m.data[2] == clear_fault else [_ack(db, m)])
+    link = link_on(channel, ack_timeout_s=1.0)
+    ack = link.host_command("CLEAR_FAULT")
+    assert ack.accepted and ack.command_code == "CLEAR_FAULT"
 
 
 def test_no_matching_ack_is_an_error_naming_the_command_and_counter(peer, link_on):

@@ -81,6 +81,24 @@ def test_prepare_clears_a_fault_and_start_homes_from_a_wrong_attitude(emulator, 
     assert node.state == "IDLE"
 
 
+def test_prepare_waits_for_the_motion_a_fault_finishes_before_it_clears_the_fault(emulator, connect):
+    """A host that comes to a device whose last host just died finds it in FAULT and still
+    rotating (a fault finishes the motion in progress); CLEAR_FAULT is taken only holding, so
+    prepare waits for the motion to end (before: the device rejected CLEAR_FAULT: WRONG_STATE)."""
+    channel, node = emulator(speed=10.0, heartbeat_timeout_s=0.05, rate_dps=5.0, dwell_s=0.2)  # 3.6 s a motion
+    first = connect(channel)
+    first.prepare()
+    first.start(3)
+    assert first.watch(duration_s=20.0) is True
+    assert str(first.link.timeline.last_status["Phase"]) == "ROTATING"
+    first.link.close()
+    node.controller.heartbeat_timeout_s = 1e6          # the second session's heartbeat keeps it now
+    second = connect(channel)
+    second.prepare()
+    assert second.notes == ["the device was in FAULT at the start: sent CLEAR_FAULT"]
+    assert node.state == "IDLE"
+
+
 def test_prepare_stops_a_running_device(emulator, connect):
     channel, node = emulator(speed=10.0, **FAST)
     first = connect(channel)

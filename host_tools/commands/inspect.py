@@ -63,8 +63,7 @@ def _inspect_log(path: Path, stats: TrafficStats) -> str | None:
     stopped = None
     try:
         for block in reader:
-            for msg in block.messages():
-                stats(msg)
+            stats.add_block(block)
     except LogReadError as exc:
         stopped = str(exc)
     if reader.damaged:

@@ -17,7 +17,7 @@ in network bit order (byte 0 first, MSB first).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -199,3 +199,21 @@ def within_tables(raw: dict, allowed: dict) -> bool:
     are all allowed (``allowed_values``)."""
     return all(rule[0] <= raw[name] <= rule[1] if isinstance(rule, tuple) else int(raw[name]) in rule
                for name, rule in allowed.items())
+
+
+def rows_within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:
+    """Bool mask of the ``(n, length)`` payloads of one message whose raw signal values are
+    all allowed (``allowed_values``): ``within_tables`` for every row at once."""
+    ok = np.ones(len(payloads), bool)
+    if not len(payloads):
+        return ok
+    for name, rule in allowed.items():
+        signal = layout.signal(name)
+        if signal.scaling != "identity":   # the raw value, as cantools' decode(scaling=False) gives it
+            signal = replace(signal, scale=1, offset=0, scaling="identity")
+        values = signal.decode(payloads)
+        if isinstance(rule, tuple):
+            ok &= (values >= rule[0]) & (values <= rule[1])
+        else:
+            ok &= np.isin(values, np.fromiter(rule, np.int64))
+    return ok

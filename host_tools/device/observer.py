@@ -20,11 +20,15 @@ import weakref
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from host_tools.contract.e2e import crc_ok
-from host_tools.contract.layouts import allowed_values, within_tables
+from host_tools.contract.layouts import MessageLayout, allowed_values, within_tables
 
 if TYPE_CHECKING:   # annotations only: decode imports this module, and python-can costs its start-up
     import can
+
+    from host_tools.canbus.frames import FrameBlock
 
 #: The DeviceStatus fault bits, in DBC order.
 FAULT_SIGNALS = ("FaultWatchdog", "FaultTravelLimit", "FaultImuSaturation", "FaultTxFailure", "FaultBusOff")
@@ -323,6 +327,7 @@ class DeviceObserver:
     """
 
     CLOCK_MESSAGES = ("ImuSync", "ImuFd", "ImuClassicGimbal")
+    COUNTER_SIGNAL = {"ImuSync": "SampleCounter", "ImuFd": "Counter", "ImuClassicGimbal": "Counter"}
 
     def __init__(self, db) -> None:
         self.clock = DeviceClock()
@@ -331,6 +336,7 @@ class DeviceObserver:
             db.get_message_by_name(name).frame_id: db.get_message_by_name(name)
             for name in (*self.CLOCK_MESSAGES, "DeviceStatus")
         }
+        self._layouts: dict[int, MessageLayout] = {}   # batch layouts of the clock messages, made when needed
 
     def on_message(self, msg: can.Message) -> None:
         """Take one frame (any ID); those of the observed messages that are intact are used."""
@@ -349,9 +355,43 @@ class DeviceObserver:
             self.timeline.add_status(signals, msg.timestamp, self.clock.time_s)
             return
         raw = message.decode(msg.data, decode_choices=False, scaling=False)
-        if name == "ImuSync":
-            self.clock.on_full_counter(raw["SampleCounter"], msg.timestamp, raw["ImuRate"])
-        elif name == "ImuFd":
-            self.clock.on_full_counter(raw["Counter"], msg.timestamp)
+        self._on_counter(name, raw[self.COUNTER_SIGNAL[name]], msg.timestamp,
+                         raw["ImuRate"] if name == "ImuSync" else None)
+
+    def on_intact_frames(self, block: FrameBlock, rows: np.ndarray) -> None:
+        """The frames ``rows`` (increasing indices) of ``block``, each of an observed message
+        and intact, taken in order as ``on_intact_message`` takes them one by one; their
+        counters are decoded in one batch per message (``contract.layouts``), so no
+        ``can.Message`` is built (only DeviceStatus, 10 Hz, goes through cantools)."""
+        ids = block.arbitration_id[rows]
+        counter = np.zeros(rows.size, np.int64)
+        rate = np.zeros(rows.size, np.int64)
+        statuses = {}
+        for frame_id, message in self._by_id.items():
+            mine = np.flatnonzero(ids == frame_id)
+            if not mine.size:
+                continue
+            if message.name == "DeviceStatus":
+                statuses = {k: message.decode(block.data(int(rows[k])), decode_choices=True) for k in mine.tolist()}
+                continue
+            if frame_id not in self._layouts:
+                self._layouts[frame_id] = MessageLayout.from_cantools(message)
+            layout = self._layouts[frame_id]
+            payloads = np.ascontiguousarray(block.payload[rows[mine], : layout.length])
+            counter[mine] = layout.signal(self.COUNTER_SIGNAL[message.name]).decode(payloads)
+            if message.name == "ImuSync":
+                rate[mine] = layout.signal("ImuRate").decode(payloads)
+        names = {frame_id: message.name for frame_id, message in self._by_id.items()}
+        for k, (frame_id, count, rate_hz, wall_s) in enumerate(zip(ids.tolist(), counter.tolist(), rate.tolist(),
+                                                                    block.timestamp_s[rows].tolist())):
+            name = names[frame_id]
+            if name == "DeviceStatus":
+                self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
+            else:
+                self._on_counter(name, count, wall_s, rate_hz if name == "ImuSync" else None)
+
+    def _on_counter(self, name: str, counter: int, wall_s: float, rate_hz: int | None) -> None:
+        if name == "ImuClassicGimbal":
+            self.clock.on_classic_counter(counter, wall_s)
         else:
-            self.clock.on_classic_counter(raw["Counter"], msg.timestamp)
+            self.clock.on_full_counter(counter, wall_s, rate_hz)

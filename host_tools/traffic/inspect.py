@@ -1,9 +1,12 @@
 """What a device sent, per message: rates, period jitter, counters, CRCs, gaps, bus load.
 
-``TrafficStats`` is fed one CAN stream in arrival order (a log read through
-``host_tools.canbus.logs.read_log``, or live from a bus) and keeps constant memory: frames
-are buffered in chunks, their CRCs checked in one vectorised call per message
-(``host_tools.contract.e2e.batch_crc_ok``), then folded into per-message accumulators.
+``TrafficStats`` is fed one CAN stream in arrival order (a log as the blocks of arrays
+``host_tools.canbus.blocks.open_log`` reads, ``add_block``; or live from a bus, frame by
+frame) and keeps constant memory: frames are buffered in chunks of ``CHUNK_FRAMES``, then
+checked and decoded with numpy per message (CRC: ``host_tools.contract.e2e.batch_crc_ok``;
+Counter and value tables: ``host_tools.contract.layouts``) and folded into per-message
+accumulators. A log's frames never become ``can.Message`` objects, and a log gives the same
+figures fed either way (the chunks fall on the same frames).
 
 Definitions (per message of the DBC):
 
@@ -37,8 +40,9 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from host_tools.canbus.frames import BRS, ERROR, EXTENDED, FD, REMOTE, FrameBlock, concatenate
 from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
-from host_tools.contract.layouts import allowed_values, within_tables
+from host_tools.contract.layouts import allowed_values, database_layouts, rows_within_tables
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import (
     BUDGET_FRACTION,
@@ -257,10 +261,11 @@ def _fmt_ms(value_s: float | None) -> str:
 
 
 class TrafficStats:
-    """Fold a CAN stream, frame by frame in arrival order, into an ``InspectReport``.
+    """Fold a CAN stream, in arrival order, into an ``InspectReport``.
 
-    Call it (or ``on_message_received``) with each frame; ``report()`` flushes and
-    returns the figures (it may be called again after more frames).
+    Call it (or ``on_message_received``) with each frame, or ``add_block`` with each
+    block of a log; ``report()`` flushes and returns the figures (it may be called again
+    after more frames).
 
     Parameters
     ----------
@@ -280,7 +285,7 @@ class TrafficStats:
                  data_bitrate: float = DEFAULT_DATA_BITRATE, observer: DeviceObserver | None = None):
         self.db = db
         self.bitrate, self.data_bitrate = bitrate, data_bitrate
-        self._frame_time_s: dict[tuple, float] = {}
+        self._frame_time_s: dict[int, float] = {}    # by (length, FD, extended, BRS) packed in one int
         self._unknown_bus_time_s = 0.0
         self.chunk_frames = chunk_frames
         self._feeds_observer = observer is None
@@ -297,7 +302,9 @@ class TrafficStats:
             )
         self._observed_ids = {db.get_message_by_name(n).frame_id
                               for n in (*DeviceObserver.CLOCK_MESSAGES, "DeviceStatus")}
-        self._pending: list[can.Message] = []
+        self._pending: list[can.Message] = []     # frames fed one by one, not yet in a block
+        self._queue: list[FrameBlock] = []         # blocks not yet folded (less than a chunk of frames)
+        self._queued = 0
         self._unknown: dict[int, int] = {}
         self._error_frames = 0
         self._remote_frames = 0
@@ -306,89 +313,130 @@ class TrafficStats:
         self._last_s: float | None = None
         self._forward_span_s = 0.0
         self._allowed = {m.frame_id: allowed_values(m) for m in db.messages}
+        self._layouts = database_layouts(db)
+        self._known_ids = np.array(sorted(self._stats), np.uint32)
 
     def __call__(self, msg: can.Message) -> None:
         self._pending.append(msg)
-        if len(self._pending) >= self.chunk_frames:
-            self._flush()
+        if len(self._pending) + self._queued >= self.chunk_frames:
+            self._flush(whole_chunks_only=True)
 
     on_message_received = __call__
 
-    def _flush(self) -> None:
-        frames, self._pending = self._pending, []
-        if not frames:
+    def add_block(self, block: FrameBlock) -> None:
+        """Frames read from a log as arrays (``host_tools.canbus.blocks.open_log``), folded
+        exactly as if fed one by one, in the same chunks of ``chunk_frames``."""
+        if self._pending:
+            self._queue.append(FrameBlock.from_messages(self._pending))
+            self._pending = []
+        self._queue.append(block)
+        self._queued += len(block)
+        if self._queued >= self.chunk_frames:
+            self._flush(whole_chunks_only=True)
+
+    def _flush(self, whole_chunks_only: bool = False) -> None:
+        """Fold the frames received so far, ``chunk_frames`` at a time (the last chunk
+        short unless ``whole_chunks_only``, which keeps the rest for later)."""
+        if self._pending:
+            self._queue.append(FrameBlock.from_messages(self._pending))
+            self._pending = []
+        if not self._queue:
             return
+        frames = concatenate(self._queue)
+        end = len(frames) - len(frames) % self.chunk_frames if whole_chunks_only else len(frames)
+        for start in range(0, end, self.chunk_frames):
+            self._fold(frames.take(slice(start, min(start + self.chunk_frames, end))))
+        self._queue = [frames.take(slice(end, None))] if end < len(frames) else []
+        self._queued = len(frames) - end
+
+    def _fold(self, frames: FrameBlock) -> None:
+        """One chunk: the stream's span, error/remote/unknown frames, each message's figures,
+        then the observer with the intact frames it reads, in stream order."""
         self._frames += len(frames)
-        times = np.fromiter((f.timestamp for f in frames), np.float64, len(frames))
+        times = frames.timestamp_s
         steps = np.diff(times if self._last_s is None else np.concatenate(([self._last_s], times)))
         # frames of different senders arrive a little out of order; a step back of a second or
         # more is the clock (or the file) going back, and covers no time
         self._forward_span_s += float(steps[steps > -CLOCK_STEP_BACK_S].sum())
         if self._first_s is None:
-            self._first_s = frames[0].timestamp
-        self._last_s = frames[-1].timestamp
-        by_id: dict[int, list[int]] = {}
-        for i, msg in enumerate(frames):
-            if msg.is_error_frame:
-                self._error_frames += 1
-            elif msg.is_remote_frame:
-                self._remote_frames += 1
-            elif msg.is_extended_id or msg.arbitration_id not in self._stats:
-                self._unknown[msg.arbitration_id] = self._unknown.get(msg.arbitration_id, 0) + 1
-                self._unknown_bus_time_s += self._bus_time_s(msg)
-            else:
-                by_id.setdefault(msg.arbitration_id, []).append(i)
-        intact_of: dict[int, bool] = {}
-        for frame_id, indices in by_id.items():
-            intact_of.update(self._fold_message(frame_id, [frames[i] for i in indices], indices))
-        if not self._feeds_observer:
-            return
-        for i, msg in enumerate(frames):
-            if intact_of.get(i) and msg.arbitration_id in self._observed_ids:
-                self.observer.on_intact_message(msg)
+            self._first_s = float(times[0])
+        self._last_s = float(times[-1])
+        error = frames.has(ERROR)
+        remote = frames.has(REMOTE) & ~error
+        self._error_frames += int(np.count_nonzero(error))
+        self._remote_frames += int(np.count_nonzero(remote))
+        data = ~(error | remote)
+        known = data & ~frames.has(EXTENDED) & np.isin(frames.arbitration_id, self._known_ids)
+        bus_time_s = self._bus_times_s(frames)
+        unknown = np.flatnonzero(data & ~known)
+        if unknown.size:
+            ids, first, counts = np.unique(frames.arbitration_id[unknown], return_index=True, return_counts=True)
+            for k in np.argsort(first, kind="stable").tolist():   # in order of first appearance
+                frame_id = int(ids[k])
+                self._unknown[frame_id] = self._unknown.get(frame_id, 0) + int(counts[k])
+            # added frame by frame, as a running sum (the same rounding wherever the chunks fall)
+            self._unknown_bus_time_s = float(np.cumsum(np.concatenate(([self._unknown_bus_time_s],
+                                                                         bus_time_s[unknown])))[-1])
+        rows = np.flatnonzero(known)
+        order = np.argsort(frames.arbitration_id[rows], kind="stable")
+        ids = frames.arbitration_id[rows[order]]
+        starts = np.flatnonzero(np.concatenate(([True], ids[1:] != ids[:-1]))) if ids.size else ids
+        observed = []
+        for first, last in zip(starts.tolist(), [*starts[1:].tolist(), ids.size]):
+            frame_id = int(ids[first])
+            mine = rows[order[first:last]]
+            intact = self._fold_message(frame_id, frames, mine, bus_time_s[mine])
+            if frame_id in self._observed_ids:
+                observed.append(mine[intact])
+        if self._feeds_observer and observed:
+            self.observer.on_intact_frames(frames, np.sort(np.concatenate(observed)))
 
-    def _fold_message(self, frame_id: int, frames: list[can.Message], indices: list[int]) -> dict[int, bool]:
+    def _fold_message(self, frame_id: int, frames: FrameBlock, rows: np.ndarray, bus_time_s: np.ndarray) -> np.ndarray:
+        """Fold the frames ``rows`` of one message; returns which of them are intact."""
         stats = self._stats[frame_id]
-        message = self._messages[frame_id]
-        n = len(frames)
+        n = rows.size
         stats.frames += n
-        stats.bus_time_s += sum(self._bus_time_s(f) for f in frames)
-        times = np.fromiter((f.timestamp for f in frames), np.float64, n)
+        stats.bus_time_s += float(np.cumsum(bus_time_s)[-1])   # frame by frame, as sum() of floats adds
+        times = frames.timestamp_s[rows]
         if stats.last_s is not None:
             stats.add_periods(np.diff(np.concatenate(([stats.last_s], times))))
         else:
             stats.first_s = float(times[0])
             stats.add_periods(np.diff(times))
         stats.last_s = float(times[-1])
-        right_length = np.fromiter((len(f.data) == stats.length for f in frames), bool, n)
+        right_length = frames.length[rows] == stats.length
         intact = np.zeros(n, bool)
         counters = np.zeros(n, np.int64)
-        if right_length.any():
-            good = np.flatnonzero(right_length)
-            payloads = np.frombuffer(b"".join(bytes(frames[i].data) for i in good), np.uint8).reshape(-1, stats.length)
-            intact[good] = batch_crc_ok(frame_id, payloads)
+        good = np.flatnonzero(right_length)
+        if good.size:
+            payloads = np.ascontiguousarray(frames.payload[rows[good], : stats.length])
+            crc_good = batch_crc_ok(frame_id, payloads)
+            layout = self._layouts[frame_id]
             allowed = self._allowed[frame_id]
-            for i in np.flatnonzero(intact):
-                raw = message.decode(frames[i].data, decode_choices=False, scaling=False)
-                if allowed and not within_tables(raw, allowed):
-                    intact[i] = False           # passed the CRC by chance: corrupt, kept out of the timeline
-                    stats.out_of_table += 1
-                counters[i] = raw["Counter"]
+            if allowed and crc_good.any():
+                inside = rows_within_tables(layout, payloads[crc_good], allowed)
+                stats.out_of_table += int(np.count_nonzero(~inside))   # passed the CRC by chance: corrupt,
+                crc_good[np.flatnonzero(crc_good)[~inside]] = False      # kept out of the timeline
+            intact[good] = crc_good
+            counters[good[crc_good]] = layout.signal("Counter").decode(payloads[crc_good])
         stats.corrupt += int(n - intact.sum())
         stats.wrong_length += int(n - right_length.sum())
         stats.add_counters(counters, intact)
-        return {index: bool(ok) for index, ok in zip(indices, intact)}
+        return intact
 
-    def _bus_time_s(self, msg: can.Message) -> float:
-        # a frame of more than 8 bytes is CAN FD even when the log lost the flag (python-can's
-        # CSV does), and one over 64 bytes (a damaged record) is counted as the longest FD frame
-        is_fd = msg.is_fd or len(msg.data) > 8
-        key = (min(len(msg.data), 64), is_fd, msg.is_extended_id, msg.bitrate_switch)
-        if key not in self._frame_time_s:
-            self._frame_time_s[key] = frame_time_s(key[0], is_fd, self.bitrate, self.data_bitrate,
-                                                   extended_id=msg.is_extended_id,
-                                                   bitrate_switch=msg.bitrate_switch)
-        return self._frame_time_s[key]
+    def _bus_times_s(self, frames: FrameBlock) -> np.ndarray:
+        """Worst-case bus time of each frame, s. A frame of more than 8 bytes is CAN FD even
+        when the log lost the flag (python-can's CSV does), and one over 64 bytes (a damaged
+        record) is counted as the longest FD frame."""
+        length = np.minimum(frames.length, 64)
+        keys = (length * 8 + (frames.has(FD) | (frames.length > 8)) * 4 + frames.has(EXTENDED) * 2
+                + frames.has(BRS))
+        unique, inverse = np.unique(keys, return_inverse=True)
+        for key in unique.tolist():
+            if key not in self._frame_time_s:
+                self._frame_time_s[key] = frame_time_s(key // 8, bool(key & 4), self.bitrate, self.data_bitrate,
+                                                       extended_id=bool(key & 2), bitrate_switch=bool(key & 1))
+        return np.array([self._frame_time_s[key] for key in unique.tolist()], np.float64)[inverse.reshape(-1)]
 
     def report(self) -> InspectReport:
         self._flush()

@@ -75,3 +75,33 @@ def test_the_large_corpus(bases, earlier, tmp_path, command):
     work.mkdir()
     _report(_check_all(entries, command, None if command == "inspect" else earlier[command], work), len(entries))
     shutil.rmtree(tmp_path / "corpus")
+
+
+def test_inspect_reads_the_blocks_as_it_read_the_frames_one_by_one(corpus):
+    """inspect folds a log's arrays (``TrafficStats.add_block``); fed the same frames as
+    ``can.Message`` one by one, the report of every damaged log is the same, line for line."""
+    from host_tools.canbus.blocks import open_log
+    from host_tools.canbus.frames import LogReadError
+    from host_tools.contract.dbc import load_database
+    from host_tools.exceptions import CommandError, UsageError
+    from host_tools.traffic.inspect import TrafficStats, format_report
+
+    db = load_database()
+    compared = 0
+    for entry in corpus:
+        blocks = []
+        try:
+            for block in open_log(entry.path):
+                blocks.append(block)
+        except LogReadError:
+            pass
+        except (CommandError, UsageError):   # a log the readers refuse (inspect says so in one line)
+            continue
+        by_block, by_message = TrafficStats(db), TrafficStats(db)
+        for block in blocks:
+            by_block.add_block(block)
+            for msg in block.messages():
+                by_message(msg)
+        assert format_report(by_block.report(), "log") == format_report(by_message.report(), "log"), entry.name
+        compared += by_block.report().frames > 0
+    assert compared > len(corpus) // 2

@@ -50,7 +50,7 @@ from host_tools.canbus.frames import ERROR, EXTENDED, Damage, FrameBlock, LogRea
 from host_tools.contract.compiled import CompiledDbc, compiled_dbc
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database
 from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
-from host_tools.contract.layouts import MessageLayout
+from host_tools.contract.layouts import MessageLayout, rows_within_tables
 from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.outputs import OutputSet
@@ -304,7 +304,7 @@ class LogDecoder:
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
         payloads, index, times = _rows_of(crc_good, payloads, index, times)
-        in_range = _within_tables(layout, payloads, self.allowed[layout.name])
+        in_range = rows_within_tables(layout, payloads, self.allowed[layout.name])
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
             payloads, index, times = payloads[in_range], index[in_range], times[in_range]
@@ -576,20 +576,6 @@ def _rows_of(mask: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
     """``arrays`` at the rows of ``mask``; the arrays themselves when that is every row (the
     usual chunk: no copy)."""
     return arrays if mask.all() else tuple(a[mask] for a in arrays)
-
-
-def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:
-    """Bool mask of the payloads whose every value is one the DBC allows (``contract.layouts.allowed_values``)."""
-    ok = np.ones(len(payloads), bool)
-    if not len(payloads):
-        return ok
-    for name, rule in allowed.items():
-        values = layout.signal(name).decode(payloads)
-        if isinstance(rule, tuple):
-            ok &= (values >= rule[0]) & (values <= rule[1])
-        else:
-            ok &= np.isin(values, np.fromiter(rule, np.int64))
-    return ok
 
 
 def _scalars(db, summary: DecodeSummary, gaps) -> dict[str, np.ndarray]:

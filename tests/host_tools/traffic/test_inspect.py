@@ -8,11 +8,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from host_tools.canbus.frames import FrameBlock
 from host_tools.canbus.logs import LogRecorder, read_log
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
 from host_tools.traffic.decode.decoder import decode_log
-from host_tools.traffic.inspect import TrafficStats
+from host_tools.traffic.inspect import TrafficStats, format_report
 from tests.helpers.synth_frames import encoded_frame, imu_stream
 
 
@@ -202,3 +203,61 @@ def test_decode_and_inspect_count_the_same_counter_errors_on_the_same_log(tmp_pa
             assert (m.counter_errors, m.corrupt) == (counts.counter_errors, counts.crc_errors + counts.length_errors), name
             compared += counts.counter_errors
     assert compared > 20
+
+
+def _figures(report):
+    """Everything a report holds, the printed text included."""
+    rows = [(m.name, m.frames, m.bus_time_s, m.corrupt, m.wrong_length, m.out_of_table, m.backward_steps,
+             m.counter_errors, m.lost, m.gaps, m.first_s, m.last_s, m.rate_hz, m.jitter_std_s, m.jitter_p99_s)
+            for m in report.messages]
+    clock = report.observer.clock
+    return (rows, list(report.unknown.items()), report.error_frames, report.remote_frames, report.frames,
+            report.first_s, report.last_s, report.bus_time_s, report.span_s, clock.reboots, clock.speed_ratio(),
+            format_report(report, "log"))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_blocks_give_exactly_the_report_of_the_frames_fed_one_by_one(data):
+    """add_block (a log's arrays) against the can.Message path, on a random stream: IMU
+    frames lost, corrupt, cut short, repeated; status; unknown, extended, error and remote
+    frames; the clock stepping back; a reboot. Same chunk size: every figure identical."""
+    fmt = data.draw(st.sampled_from(["classic", "fd"]))
+    n = data.draw(st.integers(20, 300))
+    frames = list(imu_stream(n, fmt, sync_every=20, first=data.draw(st.sampled_from([0, 4000, 70_000]))))
+    frames += _status_frames(n // 20, t0=0.01)
+    if data.draw(st.booleans()):   # a reboot: the device counts from 0 again
+        frames += [msg for msg in imu_stream(40, fmt, sync_every=20, t0=frames[-1].timestamp + 1.0)]
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    stream = []
+    for msg in sorted(frames, key=lambda m: m.timestamp):
+        r = rng.random()
+        if r < 0.04:
+            continue
+        if r < 0.07:
+            msg.data[rng.integers(len(msg.data))] ^= 1 << int(rng.integers(8))
+        elif r < 0.08:
+            msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id, data=bytes(msg.data[:-1]),
+                              is_extended_id=False, is_fd=msg.is_fd)
+        elif r < 0.09:
+            stream.append(msg)
+        elif r < 0.10:
+            stream.append(can.Message(timestamp=msg.timestamp, arbitration_id=int(rng.choice([0x10, 0x7FF, 0x123])),
+                                      data=bytes(rng.integers(0, 256, int(rng.integers(0, 9))).tolist()),
+                                      is_extended_id=bool(rng.random() < 0.5)))
+        elif r < 0.11:
+            stream.append(can.Message(timestamp=msg.timestamp, is_error_frame=True))
+        elif r < 0.12:
+            stream.append(can.Message(timestamp=msg.timestamp, arbitration_id=0x100, is_remote_frame=True, dlc=8))
+        elif r < 0.125:
+            msg.timestamp -= 2.0   # the wall clock steps back
+        stream.append(msg)
+    chunk = data.draw(st.integers(1, 400))
+    db = load_database()
+    one_by_one, blocks = TrafficStats(db, chunk_frames=chunk), TrafficStats(db, chunk_frames=chunk)
+    for msg in stream:
+        one_by_one(msg)
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=6)))
+    for start, stop in zip([0, *cuts], [*cuts, len(stream)]):
+        blocks.add_block(FrameBlock.from_messages(stream[start:stop]))
+    assert _figures(one_by_one.report()) == _figures(blocks.report())

@@ -9,17 +9,18 @@ A line, as python-can's ``CanutilsLogWriter`` writes it and ``CanutilsLogReader`
                         ID#R[DLC]               remote frame (no data)
                         20000080#               error frame (CAN_ERR_FLAG | CAN_ERR_BUSERROR)
 
-The file is read in blocks of ``BLOCK_BYTES``, cut after the last newline. The lines
-of a block are grouped by length; in a group, the first line gives a layout (where the
+The file is read in blocks of ``BLOCK_BYTES``, cut after the last newline. The lines of
+a block are grouped by length; in a group, the first line gives a layout (where the
 spaces, the '#', the timestamp's dot are), and every line that has the same constant
-columns ('(', ')', spaces, channel, '#', '##', direction) and valid digits in the others
-is parsed at once, with fixed columns of an (n, length) byte array: hex and decimal
-digits two at a time through 65536-entry tables, the timestamp as the integer of its
-digits divided by a power of ten (both exact in binary64 when the integer is below
-2**53, so the quotient is correctly rounded, as ``float()`` is). Then the next layout of
-the group. A recording's lines have a handful of lengths, and one layout each, so a
-block is a few groups of whole array operations and no Python work per line. CR LF
-ends a line as LF does (python-can reads text with universal newlines).
+columns ('(', ')', spaces, channel, '#', '##', direction, the leading digits of the
+whole seconds: all but the last two) and valid digits in the others is parsed at once,
+with fixed columns of an (n, length) byte array: hex and decimal digits two at a time
+through 65536-entry tables, the timestamp as the integer of its digits divided by a
+power of ten (both exact in binary64 when the integer is below 2**53, so the quotient is
+correctly rounded, as ``float()`` is). Then the next layout of the group. A recording's
+lines have a handful of lengths, and one layout each, so a block is a few groups of
+whole array operations and no Python work per line. CR LF ends a line as LF does
+(python-can reads text with universal newlines).
 
 Every other line (any other shape, a stray CR, non-ASCII bytes, timestamps of more than
 18 digits or beyond 2**53 as an integer, lines longer than ``MAX_LINE``) is handed to
@@ -347,10 +348,18 @@ def _parse_group(rows: np.ndarray, layout: _Layout) -> tuple[np.ndarray, tuple]:
     length = layout.length
     constant = [0, a1 - 1, *range(a1, a2 + 1), ah] + ([dot] if dot >= 0 else []) + ([ah + 1] if layout.fd else [])
     constant += [a3, length - 1] if a3 < length else []    # " R" / " T": the direction
-    good = _same_columns(rows, rows[0, :length].tobytes(), constant)
-    # timestamp: whole and fraction digits, their integer exact in binary64
-    whole, fraction = (rows[:, 1: a1 - 1], rows[:, :0]) if dot < 0 else (rows[:, 1:dot], rows[:, dot + 1: a1 - 1])
+    # timestamp: whole and fraction digits, their integer exact in binary64. The leading whole
+    # digits (all but the last two, which change every 100 s) are the template's in the lines
+    # parsed here (constant columns); a line where they differ is parsed with its own layout
+    template = rows[0, :length].tobytes()
+    end = a1 - 1 if dot < 0 else dot                        # one past the whole digits
+    lead = max(0, end - 3) if template[1: end - 2].isdigit() else 0
+    constant += range(1, 1 + lead)
+    good = _same_columns(rows, template, constant)
+    whole, fraction = rows[:, 1 + lead: end], rows[:, end + 1: a1 - 1] if dot >= 0 else rows[:, :0]
     (whole_value, whole_ok), (fraction_value, fraction_ok) = _decimal(whole), _decimal(fraction)
+    if lead:
+        whole_value += int(template[1: 1 + lead]) * 10 ** whole.shape[1]
     scaled = whole_value * 10 ** fraction.shape[1] + fraction_value
     good &= whole_ok & fraction_ok & (scaled < EXACT)
     timestamp = scaled.astype(np.float64) / _POW10[fraction.shape[1]]

@@ -90,9 +90,11 @@ def test_timestamps_of_any_digit_count_read_as_python_can_reads_them(tmp_path):
             continue
         stamp = digits if rng.random() < 0.1 else f"{digits[:whole]}.{digits[whole:]}"
         lines.append(f"({stamp}) can0 123#11 R\n")
+    # a recording across 100-s marks (the leading whole digits change: 17972683.. -> 17972684..)
+    lines += [f"({1797268290 + k * 0.037:f}) can0 123#11 R\n" for k in range(6000)]
     path = tmp_path / "times.log"
     path.write_text("".join(lines))
-    reader = CandumpBlocks(path, block_bytes=4096)
+    reader = CandumpBlocks(path, block_bytes=65536)
     got = _read(reader)
     assert_same(got, FrameBlock.from_messages(can.CanutilsLogReader(path)))
     assert got.timestamp_s.tolist() == [float(line[1: line.index(")")]) for line in lines]

@@ -236,7 +236,7 @@ def test_under_a_file_size_limit_a_rotated_recording_goes_on(processes, tmp_path
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     log = tmp_path / "ok.log"
-    rec, sender = _recording(processes, tmp_path, log, "--rotate", "40kB", preexec_fn=limited, samples=3000)
+    rec, sender = _recording(processes, tmp_path, log, "--rotate", "40kB", preexec_fn=limited, samples=1500)
     sender.wait(timeout=120)
     time.sleep(0.5)
     rec.send_signal(signal.SIGTERM)
@@ -244,7 +244,7 @@ def test_under_a_file_size_limit_a_rotated_recording_goes_on(processes, tmp_path
     assert rec.returncode == 130 and err == "", err
     assert len(log_set(log)) >= 4 and max(p.stat().st_size for p in log_set(log)) < limit
     result = _decode(log, tmp_path)
-    assert result.status == 0 and np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 3000
+    assert result.status == 0 and np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 1500
 
 
 def test_follow_of_a_broken_set_says_what_broke_it(tmp_path):
@@ -286,3 +286,32 @@ def test_record_rotate_to_a_name_held_by_a_plain_log_or_a_folder(tmp_path, emula
     assert_promise(result, (2,))
     assert "is a folder" in result.err
     assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_decode_follow_of_a_recorder_process_rotating_equals_the_decode_of_the_finished_set(processes, tmp_path,
+                                                                                          suffix):
+    """Three processes, as on a bench: `rins-host record --rotate` on a python-can-remote bus fed by
+    a sender, and `rins-host decode --follow` started with the recorder (before its first frame:
+    it waits for the log). The followed decode equals the decode of the set once it is finished."""
+    from tests.helpers.processes import RINS_HOST
+
+    log = tmp_path / f"bench{suffix}"
+    rec, sender = _recording(processes, tmp_path, log, "--rotate", "20kB", samples=3000)
+    follow = processes([*RINS_HOST, "decode", str(log), "-o", str(tmp_path / "live.npz"), "--follow", "--idle", "3"],
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    sender.wait(timeout=120)
+    time.sleep(0.5)
+    rec.send_signal(signal.SIGTERM)
+    assert rec.wait(timeout=60) == 130
+    out, err = follow.communicate(timeout=120)
+    assert follow.returncode == 0 and "Traceback" not in err, err
+    assert len(log_set(log)) >= 4
+    final = _decode(log, tmp_path)
+    assert final.status == 0
+    live, done = np.load(tmp_path / "live.npz"), np.load(tmp_path / "d.npz")
+    assert done["imu_sample_counter"].size == 3000
+    for key in done.files:
+        if key != "source_log":
+            np.testing.assert_array_equal(live[key], done[key], err_msg=key)

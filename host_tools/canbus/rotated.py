@@ -19,18 +19,24 @@ at the first of:
   middle file is damage after the recording, since python-can closes a part before it
   renames it);
 - a part missing from the numbers (they run #000, #001, ... without a hole): named;
-- two parts with one number, or a part stamped earlier than the part before it: the parts
-  of two recordings, or renamed ones;
+- two parts with one number, or a part stamped more than an hour earlier than the part
+  before it (the stamps are local time: a clock set back for daylight saving is not a
+  fault): the parts of two recordings, or renamed ones;
 - a part whose first frame is earlier than the first frame of the part before it (the
   files' contents swapped). Only frames carrying a date are compared (after 1990): a .blf of
   frames without one restarts its clock in every file.
 
+- the base file missing while parts are there (a recorder killed between python-can's
+  rename and its next file): the parts are read.
+
 A part missing after the last one present cannot be told from the names (the base file
-follows the last part whatever its number).
+follows the last part whatever its number). ``FollowedSet`` reads a set still being
+recorded (``decode --follow``).
 """
 
 from __future__ import annotations
 
+import datetime
 import re
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -41,6 +47,17 @@ from host_tools.exceptions import UsageError
 
 _ROTATED = re.compile(r"_(\d{4}-\d{2}-\d{2}T\d{6})_#(\d+)$")
 DATED_S = 631152000.0    # 1990-01-01 in Unix time: python-can's BLF writer's test for a date
+STAMP_SLACK_S = 3600.0   # a part's local-time stamp may go back this much (daylight saving ends)
+
+
+def _stamp_s(stamp: str) -> float | None:
+    """A part's stamp (``YYYY-mm-ddTHHMMSS``, naive local time) as seconds, for comparing stamps;
+    None when it is no date (then the file is no part python-can named)."""
+    try:
+        when = datetime.datetime.strptime(stamp, "%Y-%m-%dT%H%M%S")
+    except ValueError:
+        return None
+    return when.replace(tzinfo=datetime.timezone.utc).timestamp()
 
 
 def _split(path: Path) -> tuple[str, str]:
@@ -65,7 +82,8 @@ def _parts(path: Path) -> list[tuple[int, str, Path]]:
     for candidate in path.parent.glob(f"{glob_escape(stem)}_*{glob_escape(suffix)}"):
         cstem, _ = _split(candidate)
         match = _ROTATED.search(cstem)
-        if match and cstem[: match.start()] == stem and candidate.is_file():
+        if match and cstem[: match.start()] == stem and _stamp_s(match.group(1)) is not None \
+                and candidate.is_file():
             found.append((int(match.group(2)), match.group(1), candidate))
     return sorted(found, key=lambda p: (p[0], p[1]))
 
@@ -105,7 +123,7 @@ def set_files(path: str | Path) -> tuple[list[Path], str | None]:
                 return files, f"part {missing} of the set is missing{after} (before {part.name}){also}"
             return files, (f"two parts numbered #{number:03} ({parts[k - 1][2].name}, {part.name}): "
                            "parts of two recordings")
-        if k and stamp < parts[k - 1][1]:
+        if k and _stamp_s(stamp) < _stamp_s(parts[k - 1][1]) - STAMP_SLACK_S:
             return files, (f"{part.name} is stamped before {parts[k - 1][2].name}: "
                            "renamed parts, or parts of two recordings")
         files.append(part)

@@ -117,3 +117,20 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     proc.wait(timeout=60)
     proc.stderr.close()
     assert err == "" and proc.returncode == 141
+
+
+def test_a_set_is_told_by_python_cans_names_and_its_stamps_may_go_back_an_hour(tmp_path):
+    """Parts by number; a name that only looks like a part (no date in it) is not one; a stamp an
+    hour earlier than the part before it is the local clock set back for daylight saving, not
+    renamed parts (more than that is)."""
+    from host_tools.canbus.rotated import log_set, set_files
+
+    base = tmp_path / "day.log"
+    for name in ("day.log", "day_2026-10-25T025959_#000.log", "day_2026-10-25T020001_#001.log",
+                 "day_2026-99-99T999999_#002.log", "day_x_2026-10-25T030000_#002.log"):
+        (tmp_path / name).write_text("(1.0) vcan0 010#00\n")
+    assert [p.name for p in log_set(base)] == ["day_2026-10-25T025959_#000.log", "day_2026-10-25T020001_#001.log",
+                                                "day.log"]
+    assert set_files(base)[1] is None
+    (tmp_path / "day_2026-10-25T004500_#002.log").write_text("(1.0) vcan0 010#00\n")
+    assert "day_2026-10-25T004500_#002.log is stamped before day_2026-10-25T020001_#001.log" in set_files(base)[1]

@@ -94,6 +94,27 @@ class DeviceClock:
             step -= CLASSIC_COUNTER_MODULUS   # nearer behind than ahead: an older sample
         self._set(self.sample_counter + step, wall_s)
 
+    def on_classic_counters(self, low_bits: np.ndarray, wall_s: np.ndarray) -> None:
+        """``on_classic_counter`` for each frame of a run of them in order, in a few numpy passes.
+
+        While no frame steps back, each one's step from the frame before is its step from the
+        counter the one before set (that counter has the one before's low bits), so the
+        counters are the running sum of the steps; a frame that steps back (an older sample)
+        is ignored, as ``on_classic_counter`` ignores it, and the next pass starts after it.
+        """
+        low = np.asarray(low_bits, np.int64)
+        walls = np.asarray(wall_s, np.float64)
+        start = 0
+        while start < low.size and self.sample_counter is not None:
+            steps = np.mod(low[start:] - np.concatenate(([self.sample_counter], low[start:-1])),
+                           CLASSIC_COUNTER_MODULUS)
+            steps[steps > CLASSIC_COUNTER_MODULUS // 2] -= CLASSIC_COUNTER_MODULUS
+            back = np.flatnonzero(steps < 0)
+            end = int(back[0]) if back.size else steps.size
+            if end:
+                self._set(self.sample_counter + int(steps[:end].sum()), float(walls[start + end - 1]))
+            start += end + 1
+
     def _set(self, counter: int, wall_s: float) -> None:
         if self.sample_counter is not None and counter < self.sample_counter:
             return  # an older sample arriving late (or a counter from before a reset) never moves time back
@@ -337,6 +358,7 @@ class DeviceObserver:
             for name in (*self.CLOCK_MESSAGES, "DeviceStatus")
         }
         self._layouts: dict[int, MessageLayout] = {}   # batch layouts of the clock messages, made when needed
+        self._classic_id = db.get_message_by_name("ImuClassicGimbal").frame_id
 
     def on_message(self, msg: can.Message) -> None:
         """Take one frame (any ID); those of the observed messages that are intact are used."""
@@ -362,7 +384,10 @@ class DeviceObserver:
         """The frames ``rows`` (increasing indices) of ``block``, each of an observed message
         and intact, taken in order as ``on_intact_message`` takes them one by one; their
         counters are decoded in one batch per message (``contract.layouts``), so no
-        ``can.Message`` is built (only DeviceStatus, 10 Hz, goes through cantools)."""
+        ``can.Message`` is built (only DeviceStatus, 10 Hz, goes through cantools), and a run
+        of ImuClassicGimbal frames goes to the clock in one batch (``on_classic_counters``)."""
+        if not rows.size:
+            return
         ids = block.arbitration_id[rows]
         counter = np.zeros(rows.size, np.int64)
         rate = np.zeros(rows.size, np.int64)
@@ -382,13 +407,21 @@ class DeviceObserver:
             if message.name == "ImuSync":
                 rate[mine] = layout.signal("ImuRate").decode(payloads)
         names = {frame_id: message.name for frame_id, message in self._by_id.items()}
-        for k, (frame_id, count, rate_hz, wall_s) in enumerate(zip(ids.tolist(), counter.tolist(), rate.tolist(),
-                                                                    block.timestamp_s[rows].tolist())):
-            name = names[frame_id]
-            if name == "DeviceStatus":
-                self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
-            else:
-                self._on_counter(name, count, wall_s, rate_hz if name == "ImuSync" else None)
+        classic = ids == self._classic_id
+        walls = block.timestamp_s[rows]
+        bounds = [0, *(np.flatnonzero(classic[1:] != classic[:-1]) + 1).tolist(), rows.size]
+        for first, end in zip(bounds[:-1], bounds[1:]):
+            if classic[first]:   # a run of ImuClassicGimbal frames: one batch
+                self.clock.on_classic_counters(counter[first:end], walls[first:end])
+                continue
+            for k, (frame_id, count, rate_hz, wall_s) in enumerate(
+                    zip(ids[first:end].tolist(), counter[first:end].tolist(), rate[first:end].tolist(),
+                        walls[first:end].tolist()), start=first):
+                name = names[frame_id]
+                if name == "DeviceStatus":
+                    self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
+                else:
+                    self._on_counter(name, count, wall_s, rate_hz if name == "ImuSync" else None)
 
     def _on_counter(self, name: str, counter: int, wall_s: float, rate_hz: int | None) -> None:
         if name == "ImuClassicGimbal":

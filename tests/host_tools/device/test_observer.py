@@ -1,5 +1,9 @@
 """host_tools.device.observer: device clock from the IMU sample counter, state segments, faults."""
 
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from host_tools.contract.dbc import load_database
 from host_tools.device.observer import DeviceClock, DeviceObserver, StateTimeline
 from tests.helpers.synth_frames import encoded_frame, imu_stream
@@ -78,3 +82,35 @@ def test_observer_places_status_at_the_latest_imu_sample_and_ignores_corrupt_fra
     obs.on_message(bad)
     assert [s.state for s in obs.timeline.segments] == ["RUNNING"]
     assert obs.timeline.segments[0].start_s == 1039 / 200
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.tuples(st.just("full"), st.integers(0, 20_000)),
+                          st.tuples(st.just("classic"), st.one_of(st.just(1), st.integers(-5, 5),
+                                                                  st.sampled_from([2047, 2048, 2049]),
+                                                                  st.integers(0, 4095)))), max_size=80),
+       st.integers(0, 4095))
+def test_a_run_of_classic_counters_in_one_batch_moves_the_clock_as_one_by_one(events, low):
+    """on_classic_counters against on_classic_counter frame by frame: runs that step on,
+    stand still, step back (older samples) and jump, between full counters (reboots too)."""
+    one, batch = DeviceClock(), DeviceClock()
+    run = []
+
+    def end_run():
+        if run:
+            batch.on_classic_counters(np.array([c for c, _ in run]), np.array([t for _, t in run]))
+            run.clear()
+
+    for k, (kind, value) in enumerate(events):
+        wall_s = 0.01 * k
+        if kind == "full":
+            end_run()
+            one.on_full_counter(value, wall_s, 200)
+            batch.on_full_counter(value, wall_s, 200)
+            low = value % 4096
+        else:
+            low = (low + value) % 4096      # the step from the frame before
+            one.on_classic_counter(low, wall_s)
+            run.append((low, wall_s))
+    end_run()
+    assert vars(one) == vars(batch)

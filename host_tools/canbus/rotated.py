@@ -302,7 +302,8 @@ class FollowedSet:
             except FileNotFoundError:
                 pass
         raise LogReadError(self.stream.frames, self.stream.last_time_s,
-                           f"{self.base.name} was rotated but no part #{expected:03} holds it (moved away?)")
+                           f"{self.base.name} now holds another file, and the one followed is no part "
+                           f"#{expected:03} of the set (replaced by a new recording, or moved away)")
 
 
 class _Moved(Exception):

@@ -8,6 +8,7 @@ import resource
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import can
@@ -315,3 +316,26 @@ def test_decode_follow_of_a_recorder_process_rotating_equals_the_decode_of_the_f
     for key in done.files:
         if key != "source_log":
             np.testing.assert_array_equal(live[key], done[key], err_msg=key)
+
+
+def test_follow_of_a_log_replaced_by_a_new_recording_stops_with_what_it_read(tmp_path):
+    """The followed log replaced under its name (a new recording's first frame): not taken for a
+    rotation; what was read is decoded and the replacement named (exit 1)."""
+    log = tmp_path / "live.log"
+    with can.CanutilsLogWriter(log) as writer:
+        for msg in imu_stream(300, "classic", t0=time.time()):
+            writer.on_message_received(msg)
+    fresh = tmp_path / "fresh.log"
+    fresh.write_bytes(log.read_bytes())
+
+    def replace_soon():
+        time.sleep(0.6)
+        fresh.replace(log)
+
+    swap = threading.Thread(target=replace_soon)
+    swap.start()
+    result = run_host(["decode", log, "-o", tmp_path / "d.npz", "--follow", "--idle", "2"])
+    swap.join()
+    assert_promise(result, (1,))
+    assert "now holds another file" in result.err
+    assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 300

@@ -170,6 +170,19 @@ class MessageLayout:
         wanted = self.signals if names is None else tuple(self.signal(n) for n in names)
         return {s.name: s.decode(payloads) for s in wanted}
 
+    def decode_rows(self, payloads: np.ndarray, choices: dict[str, dict]) -> list[dict]:
+        """One dict per row, as cantools' ``Message.decode(data, decode_choices=True)`` gives
+        it: Python numbers, and where the raw value of a signal with a value table is in
+        ``choices`` ({signal: cantools' ``signal.choices``}) its named value instead."""
+        columns = {name: values.tolist() for name, values in self.decode(payloads).items()}
+        for name, table in choices.items():
+            signal = self.signal(name)
+            raw = signal if signal.scaling == "identity" else replace(signal, scale=1, offset=0, scaling="identity")
+            named = [table.get(int(value)) for value in raw.decode(payloads).tolist()]
+            columns[name] = [value if choice is None else choice for value, choice in zip(columns[name], named)]
+        names = list(columns)
+        return [dict(zip(names, row)) for row in zip(*columns.values())]
+
 
 def database_layouts(db) -> dict[int, MessageLayout]:
     """{frame ID: MessageLayout} of every message of a cantools database."""

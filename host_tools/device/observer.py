@@ -384,8 +384,8 @@ class DeviceObserver:
         """The frames ``rows`` (increasing indices) of ``block``, each of an observed message
         and intact, taken in order as ``on_intact_message`` takes them one by one; their
         counters are decoded in one batch per message (``contract.layouts``), so no
-        ``can.Message`` is built (only DeviceStatus, 10 Hz, goes through cantools), and a run
-        of ImuClassicGimbal frames goes to the clock in one batch (``on_classic_counters``)."""
+        ``can.Message`` is built, and a run of ImuClassicGimbal frames goes to the clock in
+        one batch (``on_classic_counters``)."""
         if not rows.size:
             return
         ids = block.arbitration_id[rows]
@@ -396,13 +396,14 @@ class DeviceObserver:
             mine = np.flatnonzero(ids == frame_id)
             if not mine.size:
                 continue
-            if message.name == "DeviceStatus":
-                statuses = {k: message.decode(block.data(int(rows[k])), decode_choices=True) for k in mine.tolist()}
-                continue
             if frame_id not in self._layouts:
                 self._layouts[frame_id] = MessageLayout.from_cantools(message)
             layout = self._layouts[frame_id]
             payloads = np.ascontiguousarray(block.payload[rows[mine], : layout.length])
+            if message.name == "DeviceStatus":
+                choices = {s.name: s.choices for s in message.signals if s.choices}
+                statuses = dict(zip(mine.tolist(), layout.decode_rows(payloads, choices)))
+                continue
             counter[mine] = layout.signal(self.COUNTER_SIGNAL[message.name]).decode(payloads)
             if message.name == "ImuSync":
                 rate[mine] = layout.signal("ImuRate").decode(payloads)

@@ -92,3 +92,19 @@ def test_an_empty_batch_decodes_to_empty_columns():
     layout = MessageLayout.from_cantools(DB.get_message_by_name("ImuFd"))
     columns = layout.decode(np.zeros((0, layout.length), np.uint8))
     assert all(values.shape == (0,) for values in columns.values())
+
+
+@pytest.mark.parametrize("name", [m.name for m in DB.messages if any(s.choices for s in m.signals)])
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_rows_decode_with_choices_like_cantools(name, data):
+    """decode_rows against Message.decode(decode_choices=True): named values (in the table
+    or not), the other signals' numbers, types and key order."""
+    message = DB.get_message_by_name(name)
+    payloads = data.draw(arrays(np.uint8, (data.draw(st.integers(1, 30)), message.length)))
+    choices = {s.name: s.choices for s in message.signals if s.choices}
+    rows = MessageLayout.from_cantools(message).decode_rows(payloads, choices)
+    for row, payload in zip(rows, payloads):
+        reference = message.decode(bytes(payload), decode_choices=True)
+        assert list(row) == list(reference)
+        assert [(type(v), str(v)) for v in row.values()] == [(type(v), str(v)) for v in reference.values()]

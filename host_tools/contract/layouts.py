@@ -17,7 +17,7 @@ in network bit order (byte 0 first, MSB first).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -170,6 +170,19 @@ class MessageLayout:
         wanted = self.signals if names is None else tuple(self.signal(n) for n in names)
         return {s.name: s.decode(payloads) for s in wanted}
 
+    def decode_rows(self, payloads: np.ndarray, choices: dict[str, dict]) -> list[dict]:
+        """One dict per row, as cantools' ``Message.decode(data, decode_choices=True)`` gives
+        it: Python numbers, and where the raw value of a signal with a value table is in
+        ``choices`` ({signal: cantools' ``signal.choices``}) its named value instead."""
+        columns = {name: values.tolist() for name, values in self.decode(payloads).items()}
+        for name, table in choices.items():
+            signal = self.signal(name)
+            raw = signal if signal.scaling == "identity" else replace(signal, scale=1, offset=0, scaling="identity")
+            named = [table.get(int(value)) for value in raw.decode(payloads).tolist()]
+            columns[name] = [value if choice is None else choice for value, choice in zip(columns[name], named)]
+        names = list(columns)
+        return [dict(zip(names, row)) for row in zip(*columns.values())]
+
 
 def database_layouts(db) -> dict[int, MessageLayout]:
     """{frame ID: MessageLayout} of every message of a cantools database."""
@@ -199,3 +212,21 @@ def within_tables(raw: dict, allowed: dict) -> bool:
     are all allowed (``allowed_values``)."""
     return all(rule[0] <= raw[name] <= rule[1] if isinstance(rule, tuple) else int(raw[name]) in rule
                for name, rule in allowed.items())
+
+
+def rows_within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:
+    """Bool mask of the ``(n, length)`` payloads of one message whose raw signal values are
+    all allowed (``allowed_values``): ``within_tables`` for every row at once."""
+    ok = np.ones(len(payloads), bool)
+    if not len(payloads):
+        return ok
+    for name, rule in allowed.items():
+        signal = layout.signal(name)
+        if signal.scaling != "identity":   # the raw value, as cantools' decode(scaling=False) gives it
+            signal = replace(signal, scale=1, offset=0, scaling="identity")
+        values = signal.decode(payloads)
+        if isinstance(rule, tuple):
+            ok &= (values >= rule[0]) & (values <= rule[1])
+        else:
+            ok &= np.isin(values, np.fromiter(rule, np.int64))
+    return ok

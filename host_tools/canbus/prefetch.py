@@ -50,7 +50,11 @@ def prefetch(items: Iterator[T], depth: int) -> Iterator[T]:
     thread.start()
     try:
         while True:
-            item, exc = waiting.get()
+            try:   # woken every POLL_S: a signal's Python handler runs only on this (the main) thread,
+                # and Ctrl-C while following is what tells the producer to stop waiting for data
+                item, exc = waiting.get(timeout=POLL_S)
+            except queue.Empty:
+                continue
             if item is _END:
                 if exc is not None:
                     raise exc

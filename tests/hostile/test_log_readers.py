@@ -3,7 +3,11 @@ longer than a read block, garbage between containers, nonsense follow options. E
 keeps the promise (exit 0/1/2, one line, no traceback)."""
 
 import io
+import signal
 import struct
+import subprocess
+import sys
+import time
 
 import can
 import numpy as np
@@ -113,3 +117,32 @@ def test_a_log_of_a_thousand_line_layouts_reads_as_python_can_reads_it(tmp_path)
     result = run_host(["decode", path, "-o", tmp_path / "d.npz"])
     assert_promise(result, (1,))                                  # the damaged line: decode_damaged
     assert np.load(tmp_path / "d.npz")["decode_damaged"] == 1
+
+
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
+def test_a_signal_ends_following_while_the_reader_thread_waits(tmp_path, suffix, how):
+    """decode --follow of a log that stopped growing, --idle 3600: the readers wait for data on a
+    thread of their own, a signal's Python handler runs on the main thread (blocked on the
+    reader's queue); Ctrl-C / SIGTERM still ends the wait and the output is written. (Twice by
+    hand the wait went on for the whole --idle; not reproduced since: the consumer now wakes
+    every POLL_S, whichever thread the kernel handed the signal to.)"""
+    log, out = tmp_path / f"f{suffix}", tmp_path / "f.npz"
+    with can.Logger(log) as writer:
+        for msg in imu_stream(400, "classic"):
+            writer.on_message_received(msg)
+    proc = subprocess.Popen([sys.executable, "-m", "host_tools.cli", "decode", str(log), "-o", str(out),
+                             "--follow", "--idle", "3600"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".f.npz.*")) and time.monotonic() < deadline:   # decode_log's spool: running
+            time.sleep(0.1)
+        time.sleep(1.0)
+        proc.send_signal(getattr(signal, how))
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 0 and "Traceback" not in err, err
+    assert np.load(out)["imu_sample_counter"].size == 400

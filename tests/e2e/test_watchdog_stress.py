@@ -14,7 +14,9 @@ on a loaded machine). Times are the frames' bus timestamps (the server's virtual
 stamps a frame as it is put on the bus), so the test's own client, filtered in the server
 to these two messages so that it does not double the relay's work, adds no latency of its own.
 A run that faults is reported with the largest HostHeartbeat gap on the bus during it: a gap
-under the timeout means the device faulted a host whose heartbeats were on the bus in time.
+under the timeout means the device faulted a host whose heartbeats were on the bus in time,
+so the silence was in the server's forwarding to the emulator (the emulator's own stalls do
+not count; docs/firmware.md, "Where the silence is measured").
 """
 
 import os

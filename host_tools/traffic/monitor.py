@@ -233,7 +233,10 @@ class LiveMonitor(can.Listener):
             frames0, _, _, _, last0 = base.messages[m.frame_id]
             if last0 is not None and m.last_s > last0:
                 rate = (m.frames - frames0) / (m.last_s - last0)
-                device_rate = rate / speed if speed else None
+                # the device's speed over the same window as the rate: a device whose speed wanders
+                # (an emulator on a busy machine) keeps its DBC rate per device second
+                window_speed = base.speed_to(now) or speed
+                device_rate = rate / window_speed if window_speed else None
                 settled = now.stream_s - base.stream_s >= window_s * 0.999
         # the device's messages keep its clock; the host's (HostHeartbeat) keep the wall clock
         measured = rate if m.frame_id in self._host_ids else device_rate

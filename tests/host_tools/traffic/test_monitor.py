@@ -41,3 +41,35 @@ def test_imu_residuals_of_an_error_free_device_vanish_in_dwells_and_motions(emul
         assert abs(window.gyro_residual_deg_h).max() < 0.5 and abs(window.accel_residual_ug).max() < 5.0
     assert min(abs(w.gyro_residual_deg_h).max() for w in seen["DWELL"]) < 0.01
     assert all(abs(w.accel_residual_ug).max() < 5.0 for w in seen["DWELL"])
+
+
+def test_device_rates_hold_while_the_device_speed_wanders():
+    """An emulator on a busy machine runs at 0.2x, then 0.3x, ... of real time: every cyclic
+    message keeps its DBC rate per second of DEVICE time, and the monitor must say so. Its
+    speed estimate and each message's frame rate are taken over the same window (over
+    different ones, a 2-s speed against a 40-s rate flagged 1-Hz messages at 0.8-1.25 Hz)."""
+    from tests.helpers.synth_frames import encoded_frame
+
+    monitor = LiveMonitor(load_database(), bitrate=1e6, data_bitrate=2e6)
+    cycles = {"ImuFd": 200, "ImuSync": 10, "DeviceStatus": 10, "GimbalStatus": 50, "DeviceDiag": 1, "Identity": 1}
+    counters = dict.fromkeys(cycles, 0)
+    stream_s, next_snapshot, flagged, checked = 0.0, 1.0, [], 0
+    tick_s = 0.005                                     # one IMU sample (200 Hz), the fastest message
+    for sample in range(int(60 / tick_s)):             # 60 s of device time
+        device_s = sample * tick_s
+        speed = 0.2 if int(device_s) % 2 == 0 else 0.3  # real time per device second wanders
+        stream_s += tick_s / speed
+        for name, hz in cycles.items():
+            if sample % round(1 / (hz * tick_s)):
+                continue
+            signals = {"SampleCounter": sample, "ImuRate": 200} if name == "ImuSync" else {}
+            counter = sample if name == "ImuFd" else counters[name] % 16   # ImuFd: the full sample counter
+            monitor(encoded_frame(name, signals, counter, timestamp=stream_s))
+            counters[name] += 1
+        if stream_s >= next_snapshot:
+            next_snapshot += 1.0
+            snap = monitor.snapshot()
+            checked += sum(row.checked_hz is not None for row in snap.rows)
+            flagged += [f"{row.name} at {row.checked_hz:.2f} Hz, t={stream_s:.0f} s" for row in snap.rows
+                        if row.off_rate]
+    assert checked > 1000 and not flagged, flagged[:10]

@@ -53,6 +53,12 @@ echo /run/modprobe > /proc/sys/kernel/modprobe
 
 ip link set lo up
 hostname vcan-vm
+# Socket receive buffers of 8 MiB (the kernel's default is 208 KiB, about 200 CAN FD
+# frames): Python runs 25-40x slower here and a reader starved for seconds by a busy
+# host then catches up instead of losing frames (seen: `rins-host monitor` lost 109 of
+# 6940 ImuFd frames in two stalls at load 18 while candump logged every one).
+echo 8388608 > /proc/sys/net/core/rmem_default
+echo 8388608 > /proc/sys/net/core/rmem_max
 
 # numba: the cache warm-numba-cache.sh made on the host, if the job share has one.
 export HOME=/tmp RINS_OUT=/tmp/job PYTHONDONTWRITEBYTECODE=1 MPLCONFIGDIR=/tmp/mpl \

@@ -7,8 +7,9 @@
 # Environment: RINS_VCAN_RUN_S (rins-host run --duration, device seconds, default 2.5),
 #              RINS_VCAN_SPEED (rins-fw --speed, default 0.25: in the VM the emulator
 #              keeps its schedule at that speed), RINS_VCAN_MODES (default "classic fd"),
-#              RINS_VCAN_SEQUENCE (default OPT8), RINS_PYTHON (the Python that has the
-#              project installed; default python3 on PATH).
+#              RINS_VCAN_SEQUENCE (default OPT8), RINS_VCAN_BENCH (default 1: then
+#              bench.sh too; 0: not), RINS_PYTHON (the Python that has the project
+#              installed; default python3 on PATH).
 #
 # OUT_DIR/
 #   vcan-up.log, vcan-up.rc         modprobe vcan, ip link add/mtu 72/up
@@ -18,6 +19,7 @@
 #     fw.log fw.rc                  rins-fw (stopped with SIGINT after the host is done)
 #     host.log host.out host.rc     rins-host run: its recorded log, its output, its status
 #     timing.env                    rins-fw --speed and the wall time of the two-process run
+#   bench/, bench.log, bench.rc     scripts/vcan/bench.sh: send, monitor and the bus flags
 set -uo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -35,21 +37,8 @@ host_timeout_s=150
 stop_timeout_s=30
 mkdir -p "$out"
 
-now() { date +%s.%N; }
-elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.2f", b - a }'; }
-
-# Stop a background process with SIGNAL, wait at most stop_timeout_s, then SIGKILL.
-# Prints its exit status, or "killed".
-stop() {
-    local pid=$1 sig=$2 t=0
-    kill "-$sig" "$pid" 2>/dev/null
-    while kill -0 "$pid" 2>/dev/null && ((t < stop_timeout_s * 10)); do sleep 0.1; ((t++)); done
-    if kill -0 "$pid" 2>/dev/null; then
-        kill -KILL "$pid"; wait "$pid" 2>/dev/null; echo killed
-    else
-        wait "$pid"; echo $?
-    fi
-}
+# shellcheck source=job-lib.sh
+. "$here/job-lib.sh"   # now, elapsed, stop
 
 "$here/vcan-up.sh" "$ch" > "$out/vcan-up.log" 2>&1
 echo $? > "$out/vcan-up.rc"
@@ -82,4 +71,9 @@ for mode in $modes; do
         echo "wall_s=$(elapsed "$t0" "$t_host")"
     } > "$d/timing.env"
 done
+
+if [[ ${RINS_VCAN_BENCH:-1} != 0 ]]; then
+    "$here/bench.sh" "$out/bench" "$ch" > "$out/bench.log" 2>&1
+    echo $? > "$out/bench.rc"
+fi
 exit 0

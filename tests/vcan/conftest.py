@@ -2,8 +2,8 @@
 
 The decision (issue 6, docs/vcan.md):
 
-1. the host kernel has CAN (an ``AF_CAN`` socket opens) and ``vcan0`` can be brought
-   up (``scripts/vcan/vcan-up.sh``): run ``scripts/vcan/loopback.sh`` directly here;
+1. the host kernel has CAN (an ``AF_CAN`` socket opens) and ``vcan0`` and ``vcan1`` can
+   be brought up (``scripts/vcan/vcan-up.sh``): run ``scripts/vcan/loopback.sh`` directly here;
 2. else, QEMU is installed or ``CI`` is set: ``scripts/vcan/setup.sh`` installs what
    is missing and fetches the kernel, ``scripts/vcan/warm-numba-cache.sh`` compiles
    rins-fw's numba kernels here for the guest, and the job runs inside the VM
@@ -30,9 +30,10 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = REPO_ROOT / "scripts" / "vcan"
 CHANNEL = "vcan0"
+SILENT_CHANNEL = "vcan1"   # scripts/vcan/bench.sh: a second interface where no device listens
 SETUP_TIMEOUT_S = 900      # a cold setup: apt-get install and a 70 MB kernel download
 VM_TIMEOUT_S = 900         # the whole job in the VM, boot included (QEMU is killed after); a few minutes on an idle machine
-HOST_JOB_TIMEOUT_S = 300   # the same job directly on a host with vcan
+HOST_JOB_TIMEOUT_S = 420   # the same job directly on a host with vcan
 WARM_TIMEOUT_S = 600       # compiling rins-fw's numba kernels on the host for the VM
 
 
@@ -58,14 +59,15 @@ class LoopbackRun:
 
 
 def host_socketcan_problem() -> str | None:
-    """None when this kernel carries vcan traffic and vcan0 is up, else why not."""
+    """None when this kernel carries vcan traffic and vcan0 and vcan1 are up, else why not."""
     try:
         socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
     except (OSError, AttributeError) as exc:
         return f"the host kernel has no CAN sockets ({exc})"
-    up = subprocess.run([SCRIPTS / "vcan-up.sh", CHANNEL], capture_output=True, text=True, timeout=30)
-    if up.returncode != 0:
-        return f"cannot bring up {CHANNEL} here: {up.stderr.strip().splitlines()[-1:] or up.returncode}"
+    for channel in (CHANNEL, SILENT_CHANNEL):
+        up = subprocess.run([SCRIPTS / "vcan-up.sh", channel], capture_output=True, text=True, timeout=30)
+        if up.returncode != 0:
+            return f"cannot bring up {channel} here: {up.stderr.strip().splitlines()[-1:] or up.returncode}"
     return None
 
 

@@ -60,6 +60,7 @@ from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, wri
 
 CHUNK_FRAMES = 200_000
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
+FEW_KEYS = 16                 # IDs in a chunk found one pass each (more: one stable sort)
 
 
 @dataclass
@@ -269,21 +270,16 @@ class LogDecoder:
     def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
         keys = block.arbitration_id.astype(np.int64) | np.where(block.has(EXTENDED), EXTENDED_KEY, 0)
-        order = np.argsort(keys, kind="stable")
-        ordered = keys[order]
-        first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
-        unique, counts = ordered[first], np.diff(np.append(first, len(keys)))
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
-        for k in np.argsort(order[first], kind="stable").tolist():   # IDs in order of first appearance
-            key, rows = int(unique[k]), order[first[k]: first[k] + counts[k]]
+        for key, rows in _rows_by_key(keys):
             layout = self.layouts.get(key)
             if layout is None:
                 frame_id = key & 0x1FFFFFFF
-                self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + int(counts[k])
+                self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + len(rows)
                 continue
             good[layout.name], bad_crc_index[layout.name] = self._check_and_decode(
-                layout, index[rows], block.timestamp_s[rows], block.length[rows], block.payload[rows])
+                layout, index[rows], block.timestamp_s[rows], block.length[rows], np.take(block.payload, rows, axis=0))
         self._imu(good, bad_crc_index)
         for name, table in good.items():
             if self.keep_imu_messages or name not in IMU_MESSAGES:
@@ -301,13 +297,13 @@ class LogDecoder:
         if times.size:
             self.summary.backward_steps += int(np.count_nonzero(np.diff(times, prepend=state.last_time_s) < 0))
             state.last_time_s = float(times[-1])
-        index, times = index[right_length], times[right_length]
-        payloads = (np.ascontiguousarray(payload[right_length, : layout.length]) if payload.shape[1] >= layout.length
+        index, times, payload = _rows_of(right_length, index, times, payload)
+        payloads = (np.ascontiguousarray(payload[:, : layout.length]) if payload.shape[1] >= layout.length
                     else np.empty((0, layout.length), np.uint8))
         crc_good = batch_crc_ok(layout.frame_id, payloads)
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
-        payloads, index, times = payloads[crc_good], index[crc_good], times[crc_good]
+        payloads, index, times = _rows_of(crc_good, payloads, index, times)
         in_range = _within_tables(layout, payloads, self.allowed[layout.name])
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
@@ -323,9 +319,10 @@ class LogDecoder:
         counts.repeated += int(np.count_nonzero(repeated))
         keep = ~repeated
         counts.kept += int(np.count_nonzero(keep))
-        table = layout.decode(payloads[keep])
-        table["time_s"] = times[keep]
-        table["_index"] = index[keep]
+        payloads, times, index = _rows_of(keep, payloads, times, index)
+        table = layout.decode(payloads)
+        table["time_s"] = times
+        table["_index"] = index
         return table, bad_index
 
     def _imu(self, good: dict[str, dict[str, np.ndarray]], bad_crc_index: dict[str, np.ndarray],
@@ -406,8 +403,8 @@ class LogDecoder:
         keep = not_stale(low, self.imu.counter_modulus, state.last_low) | between_close_syncs
         floor = -1 if state.last_full is None else state.last_full
         for _ in range(8):
-            full = full_counters(low[keep], self.imu.counter_modulus, state.last_full,
-                                 *(b[keep] for b in bounds))
+            kept_low, *kept_bounds = _rows_of(keep, low, *bounds)
+            full = full_counters(kept_low, self.imu.counter_modulus, state.last_full, *kept_bounds)
             newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
             if newer.all():
                 break
@@ -415,7 +412,7 @@ class LogDecoder:
         else:  # still not increasing after 8 passes: keep the increasing ones
             keep[np.flatnonzero(keep)[~newer]] = False
             full = full[newer]
-        return full, {k: v[keep] for k, v in table.items()}
+        return full, dict(zip(table, _rows_of(keep, *table.values())))
 
     def _choose_format(self, good: dict[str, dict[str, np.ndarray]]) -> bool:
         """Pick the IMU format from the first chunk with IMU frames (the one with more frames)."""
@@ -557,6 +554,28 @@ def _gaps_by_run(spool: Spool, runs: list[tuple[int, ImuAssembler | None]]):
         table = gap_table(spool.blocks("imu_sample_counter", start=start, stop=stop), imu)
         parts.append((*table, np.full(len(table[0]), run, np.int64)))
     return tuple(np.concatenate([part[k] for part in parts]) for k in range(4))
+
+
+def _rows_by_key(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(key, the rows that have it, in order) of every key, in order of first appearance.
+    A few small keys (11-bit IDs) one pass each; else one stable sort."""
+    if keys.size and 0 <= keys.min() and keys.max() < 1 << 16:
+        unique = np.flatnonzero(np.bincount(keys))
+        if unique.size <= FEW_KEYS:
+            groups = [(int(key), np.flatnonzero(keys == key)) for key in unique.tolist()]
+            return sorted(groups, key=lambda group: int(group[1][0]))
+    order = np.argsort(keys, kind="stable")
+    ordered = keys[order]
+    first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+    ends = np.append(first[1:], len(keys))
+    return [(int(ordered[first[k]]), order[first[k]: ends[k]])
+            for k in np.argsort(order[first], kind="stable").tolist()]
+
+
+def _rows_of(mask: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``arrays`` at the rows of ``mask``; the arrays themselves when that is every row (the
+    usual chunk: no copy)."""
+    return arrays if mask.all() else tuple(a[mask] for a in arrays)
 
 
 def _within_tables(layout: MessageLayout, payloads: np.ndarray, allowed: dict) -> np.ndarray:

@@ -118,9 +118,9 @@ def test_a_damaged_line_is_skipped_counted_and_exits_1(tmp_path, capsys):
     assert d["gap_reason"].tolist() == ["counter"]
 
 
-def _append_slowly(path, frames, fmt_suffix, done: threading.Event):
+def _append_slowly(path, frames, fmt_suffix, done: threading.Event, rotate=None):
     """A recorder writing ``frames`` over about a second, flushing as it goes."""
-    rec = LogRecorder(path, flush_interval_s=0.1)
+    rec = LogRecorder(path, flush_interval_s=0.1, rotate=rotate)
     try:
         for i in range(0, len(frames), 500):
             for msg in frames[i: i + 500]:
@@ -131,15 +131,14 @@ def _append_slowly(path, frames, fmt_suffix, done: threading.Event):
         done.set()
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".log"])
-def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
-    frames = list(imu_stream(4000, "classic"))
-    log = tmp_path / f"live{suffix}"
+def assert_follow_equals_the_final_decode(tmp_path, log, frames, capsys, rotate=None, late_s=None):
+    """decode --follow of ``log`` while a recorder writes ``frames`` to it equals the decode of
+    the finished log, every array (``late_s``: decode starts that long before the recorder)."""
     done = threading.Event()
-    writer = threading.Thread(target=_append_slowly, args=(log, frames, suffix, done))
+    writer = threading.Timer(late_s or 0.0, _append_slowly, args=(log, frames, log.suffix, done, rotate))
     writer.start()
     try:
-        while not log.exists():
+        while late_s is None and not log.exists():
             time.sleep(0.01)
         status = main(["decode", str(log), "-o", str(tmp_path / "live.npz"), "--follow", "--idle", "1.5"])
     finally:
@@ -147,10 +146,42 @@ def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
     assert done.is_set() and status == 0, capsys.readouterr().err
     _, final = _decoded(log, tmp_path / "final.npz")
     live = np.load(tmp_path / "live.npz")
-    assert live["imu_sample_counter"].size == 4000
+    assert live["imu_sample_counter"].size == final["imu_sample_counter"].size == 4000
     for key in final:
         if key != "source_log":
             np.testing.assert_array_equal(live[key], final[key], err_msg=key)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_follow_decodes_a_log_while_it_is_written(tmp_path, suffix, capsys):
+    assert_follow_equals_the_final_decode(tmp_path, tmp_path / f"live{suffix}", list(imu_stream(4000, "classic")),
+                                          capsys)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+@pytest.mark.parametrize("rotate_bytes", [40_000, 4_000])
+def test_follow_decodes_a_rotating_recording_into_each_next_file(tmp_path, suffix, rotate_bytes, capsys):
+    """decode --follow of a set being recorded (frames with dates, as on a bench): it follows the
+    base file into each next one as the recorder rotates (4 kB: a rotation every few blocks, so
+    the reader meets rotations at every point), and the result equals the decode of the finished set."""
+    from host_tools.canbus.rotated import log_set
+
+    log = tmp_path / f"live{suffix}"
+    assert_follow_equals_the_final_decode(tmp_path, log, list(imu_stream(4000, "classic", t0=time.time())), capsys,
+                                          rotate=("size", rotate_bytes))
+    assert len(log_set(log)) >= 4
+
+
+def test_follow_waits_for_a_recording_that_has_not_started(tmp_path, capsys):
+    """The recorder makes the log at its first frame: decode --follow started first waits for it
+    (up to --idle); a log that never comes is one line, exit 2, after the idle time."""
+    log = tmp_path / "later.log"
+    assert_follow_equals_the_final_decode(tmp_path, log, list(imu_stream(4000, "classic", t0=time.time())), capsys,
+                                          rotate=("size", 40_000), late_s=0.8)
+    start = time.monotonic()
+    assert main(["decode", str(tmp_path / "never.log"), "-o", str(tmp_path / "n.npz"), "--follow",
+                 "--idle", "0.5"]) == 2
+    assert time.monotonic() - start >= 0.5 and "no such log file" in capsys.readouterr().err
 
 
 _PROBE = """
@@ -176,3 +207,28 @@ def test_decode_imports_only_what_it_uses(tmp_path):
     assert probe("decode", "--help") == ("0", set())
     assert probe("decode", str(log), "-o", str(tmp_path / "a.npz"))[0] == "0"   # compiles the DBC
     assert probe("decode", str(log), "-o", str(tmp_path / "b.npz")) == ("0", {"numpy"})
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+@pytest.mark.parametrize("cut", [None, "last", "middle"])
+def test_a_rotated_set_decodes_the_same_through_either_reader(tmp_path, suffix, cut):
+    """A set rotated by the recorder (real rotations, frames with dates): decode through the
+    vectorised readers equals decode through python-can's, whole, with a cut last file (the
+    recorder killed) and with a cut middle file (both stop at the same frame)."""
+    from host_tools.canbus.rotated import log_set
+
+    log = tmp_path / f"run{suffix}"
+    with LogRecorder(log, rotate=("size", 30_000)) as rec:
+        for msg in imu_stream(3000, "classic", t0=time.time()):
+            rec.on_message_received(msg)
+    files = log_set(log)
+    assert len(files) >= 4
+    if cut is not None:
+        victim = files[-1] if cut == "last" else files[1]
+        victim.write_bytes(victim.read_bytes()[:-7])
+    summary = assert_same_decode(log, tmp_path)
+    assert bool(summary.stopped_at) == (cut is not None)
+    if cut is None:
+        assert summary.samples == 3000 and summary.gaps == 0
+    elif cut == "middle":
+        assert files[1].name in summary.stopped_at

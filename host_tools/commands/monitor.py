@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import can
@@ -98,8 +100,9 @@ def run(args) -> int:
     source = str(args.replay) if args.replay else f"live on {bus_name(args)}"
     ended, stopped = "interrupted", None
     bus = notifier = None
-    replay_done = threading.Event()
+    replay_done = threading.Event()      # also set by Ctrl-C, to end the view at once
     replay_stop = threading.Event()
+    interrupted = threading.Event()
     replayer = None
     try:
         with stop_on_signals():          # from here on, Ctrl-C or SIGTERM ends with the report
@@ -110,8 +113,11 @@ def run(args) -> int:
                 else:
                     bus = open_bus(args)
                     notifier = can.Notifier(bus, [monitor], timeout=0.05)
-                view = _TerminalView(source) if terminal else _LineView()
-                ended = view.show(monitor, interval, args.duration, replay_done)
+                view = _TerminalView(source, args.replay is not None) if terminal else _LineView()
+                with _end_on_signals(interrupted, replay_done):
+                    ended = view.show(monitor, interval, args.duration, replay_done)
+                if interrupted.is_set():
+                    ended = "interrupted"
             except KeyboardInterrupt:
                 ended = "interrupted"
     finally:
@@ -130,6 +136,27 @@ def run(args) -> int:
     if monitor.error is not None:
         raise CommandError(f"the bus failed while monitoring: {monitor.error}")
     return 130 if ended == "interrupted" else 0
+
+
+@contextmanager
+def _end_on_signals(interrupted: threading.Event, wake: threading.Event):
+    """Within the view, SIGINT and SIGTERM set ``interrupted`` and ``wake`` instead of raising
+    KeyboardInterrupt: raised in the middle of a snapshot, it left a chunk of frames half
+    counted, and the report showed lost frames and a counter error that never happened."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def end(signum, frame):
+        interrupted.set()
+        wake.set()
+
+    previous = {sig: signal.signal(sig, end) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 class _Replay(threading.Thread):
@@ -212,8 +239,8 @@ def summary_line(snap: Snapshot, wall_s: float) -> str:
 class _TerminalView:
     """A terminal: a rich Live view on the alternate screen, redrawn every interval."""
 
-    def __init__(self, source: str):
-        self.source = source
+    def __init__(self, source: str, replay: bool):
+        self.source, self.replay = source, replay
 
     def show(self, monitor: LiveMonitor, interval: float, duration: float | None, done: threading.Event) -> str:
         from rich.console import Console
@@ -224,7 +251,8 @@ class _TerminalView:
         with Live(console=Console(), screen=True, auto_refresh=False) as live:
             while True:
                 over = done.is_set()
-                live.update(render(monitor.snapshot(), self.source, time.monotonic() - started, over),
+                live.update(render(monitor.snapshot(), self.source, time.monotonic() - started,
+                                   over and self.replay),
                             refresh=True)
                 if monitor.error is not None:
                     return "bus failed"

@@ -73,3 +73,38 @@ def test_device_rates_hold_while_the_device_speed_wanders():
             flagged += [f"{row.name} at {row.checked_hz:.2f} Hz, t={stream_s:.0f} s" for row in snap.rows
                         if row.off_rate]
     assert checked > 1000 and not flagged, flagged[:10]
+
+
+def test_ctrl_c_in_the_middle_of_a_snapshot_keeps_the_report_whole(emulator, monkeypatch, capsys):
+    """SIGINT raised KeyboardInterrupt wherever the main thread was: inside a snapshot it cut the
+    folding of a chunk of frames in half, and the report showed lost frames and counter errors
+    that never happened (seen in the vcan VM: ImuSync lost 3, while candump had every frame), or
+    fewer frames of some messages when none came after."""
+    import os
+    import signal
+
+    from host_tools.traffic.inspect import TrafficStats
+
+    channel, _ = emulator(speed=10.0)
+    fold = TrafficStats._fold_message
+    calls = {"main": 0}
+
+    def fold_then_interrupt(self, *args):
+        if threading.current_thread() is threading.main_thread():
+            calls["main"] += 1
+            if calls["main"] == 40:        # a few snapshots in, in the middle of one
+                os.kill(os.getpid(), signal.SIGINT)
+        return fold(self, *args)
+
+    monkeypatch.setattr(TrafficStats, "_fold_message", fold_then_interrupt)
+    status = main(["monitor", "-i", "virtual", "-c", channel, "--interval", "0.2s", "--plain", "--duration", "60s"])
+    out = capsys.readouterr().out
+    assert status == 130 and calls["main"] >= 40, out
+    table = out[out.index("message "):out.index("unknown IDs")].splitlines()
+    columns = table[0].split()
+    rows = [dict(zip(columns, line.split())) for line in table[1:]]
+    assert rows and all(row[c] == "0" for row in rows for c in ("corrupt", "cnt_err", "lost", "gaps")), table
+    # one frame of each of the four IMU messages per sample: a chunk half folded showed 600 fewer
+    # ImuClassicGimbal frames than ImuClassicX
+    imu = [int(row["frames"]) for row in rows if row["message"].startswith("ImuClassic")]
+    assert len(imu) == 4 and max(imu) - min(imu) <= 2, table

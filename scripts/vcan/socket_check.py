@@ -19,7 +19,7 @@ from pathlib import Path
 
 import can
 
-RECEIVE_TIMEOUT_S = 10.0
+RECEIVE_TIMEOUT_S = 60.0   # a guest starved by a busy host (load 16) missed 10 s
 
 
 def frame_record(msg: can.Message) -> dict:

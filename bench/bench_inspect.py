@@ -1,10 +1,13 @@
 """Benchmark of `rins-host inspect` on a log, as a whole process (start-up included).
 
 Today's command folds the blocks of arrays the vectorised readers yield
-(``TrafficStats.add_block``). The peer, measured in the same run on the same logs, is the
-path inspect took before: the same readers, every frame turned back into a
-``can.Message`` (``FrameBlock.messages``) and fed to ``TrafficStats`` one by one. Both
-print the same report, which is checked here line for line.
+(``TrafficStats.add_block``). The peer, measured in the same run on the same logs, feeds
+the same readers' frames as inspect did before: every frame turned back into a
+``can.Message`` (``FrameBlock.messages``) and fed to ``TrafficStats`` one by one (the live
+path). ``TrafficStats`` folds those with numpy too now, so the peer is faster than the
+command before this change was (session 2's inspect decoded every frame with cantools:
+measured against that code as a whole process, 3.4-4.6x, in the README). Both print the
+same report, which is checked here line for line.
 
     .venv/bin/python bench/bench_inspect.py              # 10-minute 200 Hz logs, best of 3
     .venv/bin/python bench/bench_inspect.py --quick      # 2-minute logs, one run

@@ -14,6 +14,9 @@ import signal
 import sys
 import threading
 
+from . import without_mf4  # noqa: F401 - first: python-can without asammdf and pandas
+
+# isort: split
 import can
 import can.cli
 

@@ -7,7 +7,8 @@ only by the orchestration seam ``host_tools.emulation.seam``.
 The folders are the layers; imports point down only (``tests/test_architecture.py``
 enforces it, cycles included)::
 
-    base        exceptions, earth, durations, error_config   (import nothing of ours above)
+    base        exceptions, earth, durations, error_config, arguments, outputs, stop_signals
+                (import nothing of ours above)
     contract    the DBC, the E2E rule, signal layouts
     canbus      buses and logs
     device      the device client: link, observer, session

@@ -26,9 +26,6 @@ import argparse
 import contextlib
 import io
 import os
-import signal
-import threading
-from contextlib import contextmanager
 from pathlib import Path
 
 import can
@@ -36,6 +33,7 @@ import can.cli
 
 from host_tools.arguments import number
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.stop_signals import on_stop_signals
 
 ENV_OPT_IN = "RINS_BUS_ENV"        # =1: every command reads python-can's CAN_* variables, as with --bus-env
 BUS_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "can_filters")
@@ -195,26 +193,11 @@ def close_bus(bus: can.BusABC) -> str | None:
     return None
 
 
-@contextmanager
 def stop_on_signals():
-    """Within the block, SIGINT (Ctrl-C) and SIGTERM both raise KeyboardInterrupt.
-
-    So a command holding a bus open (run, record, live inspect) stops the same clean
-    way whether the user presses Ctrl-C or a supervisor sends SIGTERM; SIGINT is
-    installed explicitly because a job a non-interactive shell starts in the
-    background inherits SIGINT ignored. Only the main thread can install handlers;
-    elsewhere the block runs unchanged.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    """Within the block, SIGINT (Ctrl-C) and SIGTERM both raise KeyboardInterrupt
+    (``host_tools.stop_signals``): run, record and live inspect stop the same clean way."""
 
     def raise_interrupt(signum, frame):
         raise KeyboardInterrupt
 
-    previous = {sig: signal.signal(sig, raise_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    return on_stop_signals(raise_interrupt)

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
-from contextlib import contextmanager
 
 from host_tools.arguments import number
 from host_tools.canbus.follow import DEFAULT_IDLE_S
 from host_tools.canbus.formats import READ_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH
+from host_tools.stop_signals import on_stop_signals
 
 NAME = "decode"
 HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arrays, the IMU table, the gap table"
@@ -52,18 +51,9 @@ examples:
 """
 
 
-@contextmanager
 def _stop_following(event: threading.Event):
     """Within the block, SIGINT and SIGTERM set ``event`` (the output is then written as usual)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, lambda *_: event.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    return on_stop_signals(lambda *_: event.set())
 
 
 def run(args) -> int:

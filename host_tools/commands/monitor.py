@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import can
@@ -29,6 +27,7 @@ from host_tools.device.observer import FAULT_SIGNALS
 from host_tools.durations import duration_arg
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.stop_signals import on_stop_signals
 from host_tools.traffic.busload import BUDGET_FRACTION, DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
 from host_tools.traffic.inspect import format_report
 from host_tools.traffic.monitor import DEFAULT_WINDOW_S, RATE_TOLERANCE, LiveMonitor, Snapshot
@@ -138,25 +137,16 @@ def run(args) -> int:
     return 130 if ended == "interrupted" else 0
 
 
-@contextmanager
 def _end_on_signals(interrupted: threading.Event, wake: threading.Event):
     """Within the view, SIGINT and SIGTERM set ``interrupted`` and ``wake`` instead of raising
     KeyboardInterrupt: raised in the middle of a snapshot, it left a chunk of frames half
     counted, and the report showed lost frames and a counter error that never happened."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
 
     def end(signum, frame):
         interrupted.set()
         wake.set()
 
-    previous = {sig: signal.signal(sig, end) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    return on_stop_signals(end)
 
 
 class _Replay(threading.Thread):

@@ -27,6 +27,7 @@ from host_tools.device.observer import FAULT_SIGNALS
 from host_tools.durations import duration_arg
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.stop_signals import on_stop_signals
 from host_tools.traffic.busload import BUDGET_FRACTION, DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
 from host_tools.traffic.inspect import format_report
 from host_tools.traffic.monitor import DEFAULT_WINDOW_S, RATE_TOLERANCE, LiveMonitor, Snapshot
@@ -98,8 +99,9 @@ def run(args) -> int:
     source = str(args.replay) if args.replay else f"live on {bus_name(args)}"
     ended, stopped = "interrupted", None
     bus = notifier = None
-    replay_done = threading.Event()
+    replay_done = threading.Event()      # also set by Ctrl-C, to end the view at once
     replay_stop = threading.Event()
+    interrupted = threading.Event()
     replayer = None
     try:
         with stop_on_signals():          # from here on, Ctrl-C or SIGTERM ends with the report
@@ -110,8 +112,11 @@ def run(args) -> int:
                 else:
                     bus = open_bus(args)
                     notifier = can.Notifier(bus, [monitor], timeout=0.05)
-                view = _TerminalView(source) if terminal else _LineView()
-                ended = view.show(monitor, interval, args.duration, replay_done)
+                view = _TerminalView(source, args.replay is not None) if terminal else _LineView()
+                with _end_on_signals(interrupted, replay_done):
+                    ended = view.show(monitor, interval, args.duration, replay_done)
+                if interrupted.is_set():
+                    ended = "interrupted"
             except KeyboardInterrupt:
                 ended = "interrupted"
     finally:
@@ -130,6 +135,18 @@ def run(args) -> int:
     if monitor.error is not None:
         raise CommandError(f"the bus failed while monitoring: {monitor.error}")
     return 130 if ended == "interrupted" else 0
+
+
+def _end_on_signals(interrupted: threading.Event, wake: threading.Event):
+    """Within the view, SIGINT and SIGTERM set ``interrupted`` and ``wake`` instead of raising
+    KeyboardInterrupt: raised in the middle of a snapshot, it left a chunk of frames half
+    counted, and the report showed lost frames and a counter error that never happened."""
+
+    def end(signum, frame):
+        interrupted.set()
+        wake.set()
+
+    return on_stop_signals(end)
 
 
 class _Replay(threading.Thread):
@@ -212,8 +229,8 @@ def summary_line(snap: Snapshot, wall_s: float) -> str:
 class _TerminalView:
     """A terminal: a rich Live view on the alternate screen, redrawn every interval."""
 
-    def __init__(self, source: str):
-        self.source = source
+    def __init__(self, source: str, replay: bool):
+        self.source, self.replay = source, replay
 
     def show(self, monitor: LiveMonitor, interval: float, duration: float | None, done: threading.Event) -> str:
         from rich.console import Console
@@ -224,7 +241,8 @@ class _TerminalView:
         with Live(console=Console(), screen=True, auto_refresh=False) as live:
             while True:
                 over = done.is_set()
-                live.update(render(monitor.snapshot(), self.source, time.monotonic() - started, over),
+                live.update(render(monitor.snapshot(), self.source, time.monotonic() - started,
+                                   over and self.replay),
                             refresh=True)
                 if monitor.error is not None:
                     return "bus failed"

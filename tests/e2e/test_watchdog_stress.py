@@ -109,8 +109,8 @@ def test_sped_up_runs_never_false_fault_and_a_killed_host_is_faulted_in_time(pro
     finally:
         notifier.stop(timeout=2.0)
         bus.shutdown()
-    print(f"killed hosts faulted after {', '.join(f'{d:.3f}' for d in detections)} s of silence on the bus; "
-          f"runs after a kill: {after_kill} (load average {os.getloadavg()[0]:.1f})")
+        print(f"killed hosts faulted after {', '.join(f'{d:.3f}' for d in detections)} s of silence on the bus; "
+              f"runs after a kill: {after_kill} (load average {os.getloadavg()[0]:.1f})")
     assert not false_faults, false_faults
     assert all(o == (0, "none") for o in after_kill), after_kill
     assert len(detections) == KILLS

@@ -8,8 +8,8 @@ Each subcommand is a module in ``host_tools.commands`` that defines
     def run(args) -> int          do the work, return the exit status
 
 Modules are found by name, so adding a subcommand never edits this file.
-A command line that names no ``.mf4`` file imports python-can with its mf4 support off
-(``commands.prepare_imports``).
+A rins-host process whose command line names no ``.mf4`` file never imports asammdf
+(``commands.prepare_process_imports``).
 A user's mistake raises ``UsageError`` (exit 2) or ``CommandError`` (exit 1): one line
 on stderr, never a traceback; argparse's own errors are one line too
 (``host_tools.arguments.OneLineParser``). Any other exception is a bug: it is reported
@@ -68,8 +68,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    commands.prepare_imports(argv)
+    if argv is None:                     # a rins-host process (not a call from Python)
+        argv = sys.argv[1:]
+        commands.prepare_process_imports(argv)
+    argv = list(argv)
     parser = build_parser(argv[0] if argv else None)
     try:
         args = parser.parse_args(argv)

@@ -23,3 +23,11 @@ def import_can_without_mf4() -> None:
     finally:
         if sys.modules.get("asammdf", 0) is None:
             del sys.modules["asammdf"]
+
+
+def block_mf4_support() -> None:
+    """For the rest of this process, python-can finds no asammdf (as without the mf4 extra)
+    and nothing imports it: for a process that reads and writes no ``.mf4``. Imports nothing
+    itself; a no-op once python-can or asammdf is imported."""
+    if "can" not in sys.modules:
+        sys.modules.setdefault("asammdf", None)

@@ -1,11 +1,12 @@
 """One module per ``rins-host`` subcommand (see ``host_tools.cli``)."""
 
-from host_tools.canbus.imports import import_can_without_mf4
+from host_tools.canbus.imports import block_mf4_support
 
 
-def prepare_imports(argv: list[str]) -> None:
-    """Before any command module is imported: a command line that names no ``.mf4`` file
-    gets python-can without asammdf and pandas (``canbus.imports``; about 0.3 s of
-    start-up). Every log a command reads or writes is named on its command line."""
+def prepare_process_imports(argv: list[str]) -> None:
+    """At the start of a ``rins-host`` process, before any command module is imported: a
+    command line that names no ``.mf4`` file never imports asammdf and pandas (python-can
+    would, about 0.3 s of start-up; ``canbus.imports``). Every log a command reads or
+    writes is named on its command line."""
     if not any(arg.lower().endswith(".mf4") for arg in argv):
-        import_can_without_mf4()
+        block_mf4_support()

@@ -140,8 +140,10 @@ def test_monitor_prints_a_line_a_second_and_its_report_on_ctrl_c(bench):
     lines, report = monitor_output(bench)
     assert len(lines) >= 5, lines
     wall = [float(re.match(r"t=([\d.]+)s ", line)[1]) for line in lines]
-    # one line per second, later when the guest is starved (up to 3.5 s apart seen in the VM at load 20)
-    assert all(0.9 < b - a < 10.0 for a, b in zip(wall, wall[1:])), wall
+    # one line per second, later when the guest is starved (up to 3.5 s apart seen in the VM at load 20);
+    # the last one is printed at Ctrl-C, whenever it comes (0.2 s after the one before, seen quiet)
+    assert all(0.9 < b - a < 10.0 for a, b in zip(wall[:-1], wall[1:-1])), wall
+    assert 0.0 <= wall[-1] - wall[-2] < 10.0, wall
     states = [m[1] for line in lines if (m := re.search(r" state=(\w+) ", line))]
     assert len(states) >= 3 and set(states) <= {"BOOT", "IDLE"} and states[-1] == "IDLE", states
 
@@ -202,7 +204,8 @@ def test_bus_flags_reach_socketcan(bench):
     # the monitor: interface and channel from CAN_INTERFACE/CAN_CHANNEL (--bus-env), fd=True by
     # --bus-kwargs (a socket without it never receives an FD frame), --filter of the DBC's ranges
     assert report[0].startswith("live on socketcan vcan0: ")
-    assert int(rows["ImuFd"]["frames"]) > 1000 and not any(name.startswith("ImuClassic") for name in rows)
+    # (975 ImuFd frames in a quiet run, 4.8 s of device time at 200 Hz: how many depends on the run's length)
+    assert int(rows["ImuFd"]["frames"]) > 100 and not any(name.startswith("ImuClassic") for name in rows)
     assert "SeqUploadBegin" in rows and "unknown IDs: none" in report   # 0x081 passed its filter, 0x123 did not
     # the first send (RINS_BUS_ENV=1 with CAN_INTERFACE/CAN_CHANNEL, no bus option) and the second
     # (--bus-config FILE:SECTION) were answered on vcan0: test_send_accepted_rejected_and_unanswered

@@ -36,6 +36,17 @@ def connect():
         bus.shutdown()
 
 
+def _next_host_clears_the_fault(first, node, connect, channel):
+    """The faulted host goes away; the next one finds the device in FAULT and clears it."""
+    first.link.close()
+    node.controller.heartbeat_timeout_s = 1e6          # the second session's heartbeat keeps it now
+    second = connect(channel)
+    second.prepare()
+    assert second.notes == ["the device was in FAULT at the start: sent CLEAR_FAULT"]
+    assert node.state == "IDLE"
+    return second
+
+
 def test_a_run_prepares_starts_watches_the_duration_and_stops_idle(emulator, connect):
     channel, node = emulator(speed=10.0, **FAST)
     said = []
@@ -62,12 +73,7 @@ def test_prepare_clears_a_fault_and_start_homes_from_a_wrong_attitude(emulator, 
     assert first.faults == ["FaultWatchdog"] and node.state == "FAULT"
     first.link.wait_for(lambda: str(first.link.timeline.last_status["Phase"]) == "HOLD", 5.0,
                         "the motion in progress to end")   # CLEAR_FAULT is refused while rotating
-    first.link.close()
-    node.controller.heartbeat_timeout_s = 1e6          # the second session's heartbeat keeps it now
-    second = connect(channel)
-    second.prepare()
-    assert second.notes == ["the device was in FAULT at the start: sent CLEAR_FAULT"]
-    assert node.state == "IDLE"
+    second = _next_host_clears_the_fault(first, node, connect, channel)
     if str(second.link.timeline.last_status["Attitude"]) == "A":
         second.link.host_command("START_SEQUENCE", 3)   # one motion to D, then STOP there
         second.link.wait_state(("RUNNING",), 5.0)
@@ -91,12 +97,7 @@ def test_prepare_waits_for_the_motion_a_fault_finishes_before_it_clears_the_faul
     first.start(3)
     assert first.watch(duration_s=20.0) is True
     assert str(first.link.timeline.last_status["Phase"]) == "ROTATING"
-    first.link.close()
-    node.controller.heartbeat_timeout_s = 1e6          # the second session's heartbeat keeps it now
-    second = connect(channel)
-    second.prepare()
-    assert second.notes == ["the device was in FAULT at the start: sent CLEAR_FAULT"]
-    assert node.state == "IDLE"
+    _next_host_clears_the_fault(first, node, connect, channel)
 
 
 def test_prepare_stops_a_running_device(emulator, connect):

@@ -196,7 +196,8 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}")
     logs = {}
-    for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S)):
+    for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S),
+                              (".mf4", ".mf4", 0.0)):   # .mf4: python-can's MF4Reader against asammdf's columns
         log = directory / f"e2e{'_epoch' if t0 else ''}{suffix}"
         frames = write_log(log, minutes, t0=t0)
         if not t0:
@@ -212,36 +213,6 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
               f"{today_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x")
     print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has")
     return logs
-
-
-def mf4_reader(minutes: float, directory: Path, repeats: int) -> None:
-    """The .mf4 row: python-can's MF4Reader alone against the columnar reader, decode both
-    ways, and the two whole processes, on one log written by python-can's MF4Writer."""
-    db = load_database()
-    log = directory / "e2e.mf4"
-    frames = write_log(log, minutes)
-    start = time.perf_counter()
-    n = sum(1 for _ in can.LogReader(log))
-    python_can_s = time.perf_counter() - start
-    start = time.perf_counter()
-    m = sum(len(b) for b in open_log(log))
-    vector_s = time.perf_counter() - start
-    assert n == m == frames
-    start = time.perf_counter()
-    decode_log(log, directory / "today.npz", db, python_can=True)
-    today_s = time.perf_counter() - start
-    start = time.perf_counter()
-    decode_log(log, directory / "vector.npz", db)
-    decode_s = time.perf_counter() - start
-    print(f"== .mf4: the same {minutes:g}-minute log, python-can's MF4Reader against asammdf's columns ({load()})")
-    print(f"  readers alone: python-can {frames / python_can_s:,.0f} frames/s, columnar {frames / vector_s:,.0f} "
-          f"frames/s: {python_can_s / vector_s:.1f}x; decode to .npz: python-can path {frames / today_s:,.0f}/s, "
-          f"columnar {frames / decode_s:,.0f}/s: {today_s / decode_s:.1f}x")
-    peer = _process_s([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)
-    ours = _process_s([sys.executable, "-m", "host_tools.cli", "decode", str(log), "-o", str(directory / "p.npz")],
-                      repeats)
-    print(f"  whole processes (best of {repeats}): LogReader + Message.decode {peer:.2f} s, rins-host decode "
-          f"{ours:.2f} s: {peer / ours:.1f}x")
 
 
 _PEER = """
@@ -363,7 +334,6 @@ def main() -> None:
             batch_vs_cantools(n_frames)
             logs = readers(minutes, Path(tmp), repeats)
             processes(logs, Path(tmp), repeats)
-            mf4_reader(minutes, Path(tmp), repeats)
             check_fast_writer(Path(tmp), 1)
         if not args.no_long:
             peak_memory(hours, Path(tmp), args.mmap_threshold)

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from host_tools.canbus import mf4_blocks
 from host_tools.canbus.blocks import open_log
+from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import FrameBlock, LogReadError, concatenate
 from host_tools.canbus.logs import read_log
 from host_tools.canbus.mf4_blocks import Mf4Blocks
@@ -90,7 +91,5 @@ def test_open_log_reads_mf4_with_the_columnar_reader_and_refuses_to_follow_it(tm
     _write_mf4(path, [can.Message(timestamp=i, arbitration_id=i, data=b"\x01") for i in range(5)])
     assert isinstance(open_log(path), Mf4Blocks)
     assert_same(concatenate(list(open_log(path))), concatenate(list(open_log(path, python_can=True))))
-    from host_tools.canbus.follow import Follow
-
     with pytest.raises(Exception, match="--follow reads .blf and .log"):
         open_log(path, follow=Follow(idle_s=0.1))

@@ -35,15 +35,18 @@ def full_counters(low: np.ndarray, modulus: int, previous_full: int | None,
         return low.copy()
     has_previous, has_next = previous_sync != NO_SYNC, next_sync != NO_SYNC
     upper = next_sync + SYNC_WINDOW_SAMPLES
+    resolved = upper - _mod(upper - low, modulus)
+    narrow = has_previous & (next_sync - previous_sync + 2 * SYNC_WINDOW_SAMPLES < modulus)
+    resolvable = has_next & narrow
+    if resolvable.all():   # the usual chunk: every frame resolved by its syncs, none by continuity
+        return raise_to_bound(resolved, previous_sync - SYNC_WINDOW_SAMPLES, modulus)
     steps = _mod(np.diff(low), modulus)
     steps[steps == 0] = modulus
-    narrow = has_previous & (next_sync - previous_sync + 2 * SYNC_WINDOW_SAMPLES < modulus)
     slot = np.zeros(n, np.int64) if sync_slot is None else np.asarray(sync_slot)
     run = np.concatenate([[0], np.cumsum(steps != 1)])
     breaks = slot[1:] != slot[:-1]        # slot is non-decreasing: the last frame of each one's slot
     last_of_slot = np.append(np.flatnonzero(breaks), n - 1)[np.concatenate([[0], np.cumsum(breaks)])]
-    resolvable = has_next & (narrow | (run == run[last_of_slot]))
-    resolved = upper - _mod(upper - low, modulus)
+    resolvable |= has_next & (run == run[last_of_slot])
     distance = np.concatenate([[0], np.cumsum(steps)])  # from frame 0 to frame i
     anchor = np.maximum.accumulate(np.where(resolvable, np.arange(n), -1))
     if previous_full is not None:
@@ -62,16 +65,22 @@ def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.nda
     """Bool mask of the frames to keep: a Counter at most ``SYNC_WINDOW_SAMPLES`` behind
     the last kept one (mod ``modulus``) is an old frame sent again, not a turn ahead."""
     keep = np.ones(low.size, dtype=bool)
+    kept = None   # the rows kept so far (None: every row, the usual case, which needs no index)
     for _ in range(SYNC_WINDOW_SAMPLES):  # each pass drops the first frame of every stale run
-        kept = np.flatnonzero(keep)
-        before = np.concatenate([[low[kept[0]] - 1 if previous_low is None else previous_low], low[kept[:-1]]]) \
-            if kept.size else kept
-        behind = _mod(before - low[kept], modulus)
+        kept_low = low if kept is None else low[kept]
+        if not kept_low.size:
+            break
+        before = np.empty_like(kept_low)
+        before[0] = kept_low[0] - 1 if previous_low is None else previous_low
+        before[1:] = kept_low[:-1]
+        behind = _mod(before - kept_low, modulus)
         stale = (behind >= 1) & (behind <= SYNC_WINDOW_SAMPLES)
         if not stale.any():
             break
-        first_of_run = stale & ~np.concatenate([[False], stale[:-1]])
-        keep[kept[first_of_run]] = False
+        first_of_run = stale.copy()
+        first_of_run[1:] &= ~stale[:-1]
+        keep[np.flatnonzero(first_of_run) if kept is None else kept[first_of_run]] = False
+        kept = np.flatnonzero(keep)
     return keep
 
 
@@ -85,7 +94,7 @@ def raise_to_bound(full: np.ndarray, lower_bound: np.ndarray, modulus: int) -> n
     """Raise each full counter by whole turns of ``modulus`` to reach its lower bound (a
     non-decreasing bound such as the latest ImuSync), the raise kept for every later
     counter: a turn lost once (more than ``modulus`` samples missing) stays lost."""
-    if full.size == 0:
+    if full.size == 0 or (full >= lower_bound).all():   # (the usual chunk: nothing to raise)
         return full
     turns = np.maximum(0, -((full - lower_bound) // modulus))  # ceil((bound - full) / modulus)
     return full + np.maximum.accumulate(turns) * modulus

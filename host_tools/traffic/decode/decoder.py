@@ -396,18 +396,19 @@ class LogDecoder:
         good frames too, which then show as a gap). Placing again without the dropped
         frames keeps the continuity right.
         """
-        low = table["Counter"].astype(np.int64)
+        low = table["Counter"].astype(np.int64, copy=False)
         previous, following, _ = bounds
-        between_close_syncs = ((previous != NO_SYNC) & has_next &
-                               (following - previous + 2 * SYNC_WINDOW_SAMPLES < self.imu.counter_modulus))
-        keep = not_stale(low, self.imu.counter_modulus, state.last_low) | between_close_syncs
+        keep = not_stale(low, self.imu.counter_modulus, state.last_low)
+        if not keep.all():
+            keep |= ((previous != NO_SYNC) & has_next &   # between close syncs
+                     (following - previous + 2 * SYNC_WINDOW_SAMPLES < self.imu.counter_modulus))
         floor = -1 if state.last_full is None else state.last_full
         for _ in range(8):
             kept_low, *kept_bounds = _rows_of(keep, low, *bounds)
             full = full_counters(kept_low, self.imu.counter_modulus, state.last_full, *kept_bounds)
-            newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
-            if newer.all():
+            if not full.size or (full[0] > floor and (full[1:] > full[:-1]).all()):   # each newer than all before
                 break
+            newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
             keep[np.flatnonzero(keep)[~newer]] = False
         else:  # still not increasing after 8 passes: keep the increasing ones
             keep[np.flatnonzero(keep)[~newer]] = False

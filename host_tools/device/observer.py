@@ -76,6 +76,46 @@ class DeviceClock:
             self.sample_counter, self._first = None, None     # device time starts again
         self._set(counter, wall_s)
 
+    def on_full_counters(self, counters: np.ndarray, wall_s: np.ndarray, rate_hz: np.ndarray) -> None:
+        """``on_full_counter`` for each frame of a run of them in order, in a few numpy passes.
+
+        Between reboots the clock's counter is the running maximum of the counters (an older
+        one is ignored), and the latest frame that reached that maximum (ties included) gives
+        the last sample; the first frame that drops REBOOT_DROP_SAMPLES below the running
+        maximum is a reboot, taken one by one, and the next pass starts at it.
+
+        Parameters
+        ----------
+        counters : numpy.ndarray
+            ImuSync.SampleCounter or ImuFd.Counter of each frame.
+        wall_s : numpy.ndarray
+            The frames' timestamps, s.
+        rate_hz : numpy.ndarray
+            ImuSync.ImuRate of each frame, Hz; 0 where the frame gives none (ImuFd).
+        """
+        counts = np.asarray(counters, np.int64)
+        walls = np.asarray(wall_s, np.float64)
+        rates = np.flatnonzero(np.asarray(rate_hz))
+        if rates.size:                      # the rate of a run is its last one (it moves no counter)
+            self.rate_hz = float(np.asarray(rate_hz)[rates[-1]])
+        start = 0
+        while start < counts.size:
+            if self.sample_counter is None:  # a first sample (or the first after a reboot) always sets
+                self._set(int(counts[start]), float(walls[start]))
+                start += 1
+                continue
+            run = counts[start:]
+            before = np.maximum.accumulate(np.concatenate(([self.sample_counter], run[:-1])))
+            drop = np.flatnonzero(run + REBOOT_DROP_SAMPLES < before)
+            end = int(drop[0]) if drop.size else run.size
+            sets = np.flatnonzero(run[:end] >= before[:end])
+            if sets.size:
+                last = start + int(sets[-1])
+                self._set(int(counts[last]), float(walls[last]))
+            if end < run.size:
+                self.on_full_counter(int(run[end]), float(walls[start + end]))
+            start += end + 1
+
     def on_classic_counter(self, low_bits: int, wall_s: float) -> None:
         """Take a 12-bit classic counter (ImuClassicGimbal.Counter), unwrapped against the
         latest full counter: the nearer of ahead and behind; ignored before any full counter.
@@ -359,6 +399,7 @@ class DeviceObserver:
         }
         self._layouts: dict[int, MessageLayout] = {}   # batch layouts of the clock messages, made when needed
         self._classic_id = db.get_message_by_name("ImuClassicGimbal").frame_id
+        self._status_id = db.get_message_by_name("DeviceStatus").frame_id
 
     def on_message(self, msg: can.Message) -> None:
         """Take one frame (any ID); those of the observed messages that are intact are used."""
@@ -384,8 +425,8 @@ class DeviceObserver:
         """The frames ``rows`` (increasing indices) of ``block``, each of an observed message
         and intact, taken in order as ``on_intact_message`` takes them one by one; their
         counters are decoded in one batch per message (``contract.layouts``), so no
-        ``can.Message`` is built, and a run of ImuClassicGimbal frames goes to the clock in
-        one batch (``on_classic_counters``)."""
+        ``can.Message`` is built, and a run of ImuClassicGimbal frames, or of ImuSync and ImuFd
+        frames, goes to the clock in one batch (``on_classic_counters``, ``on_full_counters``)."""
         if not rows.size:
             return
         ids = block.arbitration_id[rows]
@@ -407,22 +448,19 @@ class DeviceObserver:
             counter[mine] = layout.signal(self.COUNTER_SIGNAL[message.name]).decode(payloads)
             if message.name == "ImuSync":
                 rate[mine] = layout.signal("ImuRate").decode(payloads)
-        names = {frame_id: message.name for frame_id, message in self._by_id.items()}
+        status = ids == self._status_id
         classic = ids == self._classic_id
+        kind = np.where(status, 2, np.where(classic, 0, 1))   # runs: classic counters, full counters, statuses
         walls = block.timestamp_s[rows]
-        bounds = [0, *(np.flatnonzero(classic[1:] != classic[:-1]) + 1).tolist(), rows.size]
+        bounds = [0, *(np.flatnonzero(kind[1:] != kind[:-1]) + 1).tolist(), rows.size]
         for first, end in zip(bounds[:-1], bounds[1:]):
             if classic[first]:   # a run of ImuClassicGimbal frames: one batch
                 self.clock.on_classic_counters(counter[first:end], walls[first:end])
-                continue
-            for k, (frame_id, count, rate_hz, wall_s) in enumerate(
-                    zip(ids[first:end].tolist(), counter[first:end].tolist(), rate[first:end].tolist(),
-                        walls[first:end].tolist()), start=first):
-                name = names[frame_id]
-                if name == "DeviceStatus":
+            elif not status[first]:   # a run of ImuSync and ImuFd frames: one batch
+                self.clock.on_full_counters(counter[first:end], walls[first:end], rate[first:end])
+            else:
+                for k, wall_s in enumerate(walls[first:end].tolist(), start=first):
                     self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
-                else:
-                    self._on_counter(name, count, wall_s, rate_hz if name == "ImuSync" else None)
 
     def _on_counter(self, name: str, counter: int, wall_s: float, rate_hz: int | None) -> None:
         if name == "ImuClassicGimbal":

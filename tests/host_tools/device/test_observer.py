@@ -114,3 +114,26 @@ def test_a_run_of_classic_counters_in_one_batch_moves_the_clock_as_one_by_one(ev
             run.append((low, wall_s))
     end_run()
     assert vars(one) == vars(batch)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.one_of(st.just(1), st.integers(-3, 3), st.integers(-200, -100),
+                                             st.sampled_from([-127, -128, -129]), st.integers(-20_000, 20_000)),
+                                   st.sampled_from([0, 0, 0, 100, 200])), max_size=40), max_size=6),
+       st.integers(0, 20_000))
+def test_a_run_of_full_counters_in_one_batch_moves_the_clock_as_one_by_one(runs, first):
+    """on_full_counters against on_full_counter frame by frame: runs (ImuSync with its rate, ImuFd
+    without) that step on, stand still, step back a little (older samples) or far (reboots, one
+    run or several), jump ahead; the first run also on a clock that has no counter yet."""
+    one, batch = DeviceClock(), DeviceClock()
+    counter, k = first, 0
+    for run in runs:
+        counters, walls, rates = [], [], []
+        for step, rate in run:
+            counter = max(0, counter + step)
+            wall_s = 0.005 * k
+            k += 1
+            one.on_full_counter(counter, wall_s, rate or None)
+            counters.append(counter), walls.append(wall_s), rates.append(rate)
+        batch.on_full_counters(np.array(counters, np.int64), np.array(walls), np.array(rates, np.int64))
+        assert vars(one) == vars(batch)

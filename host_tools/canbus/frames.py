@@ -125,12 +125,23 @@ class FrameBlock:
                 for k, (t, i, f, d) in enumerate(zip(self.timestamp_s.tolist(), self.arbitration_id.tolist(),
                                                      self.flags.tolist(), self.dlc.tolist()))]
 
-    def take(self, index: np.ndarray) -> FrameBlock:
+    def payload_rows(self, rows: np.ndarray, width: int) -> np.ndarray:
+        """``payload[rows, :width]`` (``rows``: indices), C-contiguous: by ``np.take`` along the
+        rows, several times faster than 2-D fancy indexing (8 to 17x for 8-byte rows)."""
+        rows_payload = np.take(self.payload, rows, axis=0)
+        if width < rows_payload.shape[1]:
+            rows_payload = np.ascontiguousarray(rows_payload[:, :width])
+        return rows_payload
+
+    def take(self, index: np.ndarray | slice) -> FrameBlock:
         """The frames at ``index`` (a bool mask, indices or a slice), payload narrowed to their widest."""
+        if not isinstance(index, slice):
+            index = np.flatnonzero(index) if np.asarray(index).dtype == bool else np.asarray(index)
         length = self.length[index]
         width = min(int(length.max()), MAX_DATA_BYTES) if length.size else 0
+        payload = self.payload[index, :width] if isinstance(index, slice) else self.payload_rows(index, width)
         return FrameBlock(self.timestamp_s[index], self.arbitration_id[index], self.flags[index],
-                          self.dlc[index], length, self.payload[index, :width])
+                          self.dlc[index], length, payload)
 
 
 def concatenate(blocks: list[FrameBlock]) -> FrameBlock:

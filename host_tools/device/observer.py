@@ -440,7 +440,7 @@ class DeviceObserver:
             if frame_id not in self._layouts:
                 self._layouts[frame_id] = MessageLayout.from_cantools(message)
             layout = self._layouts[frame_id]
-            payloads = np.ascontiguousarray(block.payload[rows[mine], : layout.length])
+            payloads = block.payload_rows(rows[mine], layout.length)
             if message.name == "DeviceStatus":
                 choices = {s.name: s.choices for s in message.signals if s.choices}
                 statuses = dict(zip(mine.tolist(), layout.decode_rows(payloads, choices)))

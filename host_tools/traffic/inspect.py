@@ -409,7 +409,7 @@ class TrafficStats:
         counters = np.zeros(n, np.int64)
         good = np.flatnonzero(right_length)
         if good.size:
-            payloads = np.ascontiguousarray(frames.payload[rows[good], : stats.length])
+            payloads = frames.payload_rows(rows[good], stats.length)
             crc_good = batch_crc_ok(frame_id, payloads)
             layout = self._layouts[frame_id]
             allowed = self._allowed[frame_id]

@@ -352,23 +352,23 @@ class LogDecoder:
             table, bad = self._with_carry(name, good.get(name), bad_crc_index.get(name))
             if table is None:
                 continue
-            previous_sync = np.searchsorted(known_index, table["_index"]) - 1
-            has_next = previous_sync + 1 < known_index.size
+            # the frames (in index order) between each two known syncs: previous_sync is the latest before
+            # each frame (-1: none), has_next whether one follows; the bounds are those syncs' counters
+            between = np.diff(np.searchsorted(table["_index"], known_index), prepend=0, append=table["_index"].size)
+            previous_sync = np.repeat(np.arange(-1, known_index.size), between)
+            has_next = np.repeat(np.arange(known_index.size + 1) < known_index.size, between)
+            bounds = (np.repeat(np.concatenate([[NO_SYNC], known_counter]), between),
+                      np.repeat(np.concatenate([known_counter, [NO_SYNC]]), between), previous_sync)
             if not final and table["_index"].size <= CHUNK_FRAMES:
                 # frames after the last ImuSync wait for the next one, which bounds them from above
-                n = int(np.count_nonzero(has_next))
+                n = table["_index"].size - int(between[-1])
                 if n < table["_index"].size:
                     last = table["_index"][n - 1] if n else -1
                     self.carry[name] = ({k: v[n:] for k, v in table.items()}, bad[bad > last])
                     table, bad = {k: v[:n] for k, v in table.items()}, bad[bad <= last]
-                    previous_sync, has_next = previous_sync[:n], has_next[:n]
+                    has_next, bounds = has_next[:n], tuple(b[:n] for b in bounds)
             if table["_index"].size == 0:
                 continue
-            size = max(known_counter.size, 1)
-            padded = known_counter if known_counter.size else np.zeros(1, np.int64)
-            bounds = (np.where(previous_sync >= 0, padded[np.clip(previous_sync, 0, size - 1)], NO_SYNC),
-                      np.where(has_next, padded[np.clip(previous_sync + 1, 0, size - 1)], NO_SYNC),
-                      previous_sync)
             if not known_counter.size:
                 self._warn_once("no ImuSync before the IMU frames: the sample counter is unwrapped by "
                                 "continuity only")

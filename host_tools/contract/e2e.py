@@ -255,7 +255,12 @@ def check_counters(counters: np.ndarray, modulus: int, previous: int | None = No
     if counters.size:
         before[1:] = counters[:-1]
         before[0] = counters[0] - 1 if previous is None else previous
-    return CounterCheck((counters - before) % modulus, modulus)
+    delta = counters - before
+    if modulus & (modulus - 1) == 0:   # a power of two (every Counter's): the same as % modulus, a bit mask
+        delta &= modulus - 1
+    else:
+        delta %= modulus
+    return CounterCheck(delta, modulus)
 
 
 def upload_checksum(motion_codes: Sequence[int]) -> int:

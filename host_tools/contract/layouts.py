@@ -64,8 +64,10 @@ class SignalLayout:
     def raw(self, payloads: np.ndarray) -> np.ndarray:
         """The raw bit field of every row as uint64 (sign and float not yet applied).
 
-        Fast path: one unaligned 8-byte load per row (a strided view) when an 8-byte word
-        of the payload holds the whole signal; else byte by byte.
+        Fast path: one 8-byte load per row (a strided view, aligned when the signal lies in
+        one of the payload's aligned words: every signal of a classic frame) when an 8-byte
+        word of the payload holds the whole signal, shifted and masked into one new array;
+        else byte by byte. The array returned is always new (``decode`` works in it in place).
         """
         first_bit, end_bit = self._bit_span()
         first, last = first_bit // 8, (end_bit - 1) // 8
@@ -75,14 +77,19 @@ class SignalLayout:
         if len(payloads) == 0:      # a batch left empty by the length and CRC checks (no buffer to view)
             return np.zeros(0, dtype=_U64)
         width = payloads.shape[1]
-        window = min(first, width - 8)  # an 8-byte word of each row that holds the whole signal, if one does
+        window = 8 * (first // 8)   # an 8-byte word of each row that holds the whole signal, if one does
+        if last - window >= 8 or window + 8 > width:
+            window = min(first, width - 8)
         if window >= 0 and last - window < 8 and payloads.flags.c_contiguous:
             endian = "<" if self.byte_order == "little_endian" else ">"
             word = np.ndarray((len(payloads),), dtype=f"{endian}u8", buffer=payloads, offset=window,
-                              strides=(width,)).astype(_U64)
+                              strides=(width,))
             if self.byte_order == "little_endian":
-                return (word >> _U64(first_bit - 8 * window)) & mask
-            return (word >> _U64(8 * (window + 8) - end_bit)) & mask
+                out = np.right_shift(word, _U64(first_bit - 8 * window), dtype=_U64)
+            else:
+                out = np.right_shift(word, _U64(8 * (window + 8) - end_bit), dtype=_U64)
+            out &= mask
+            return out
         columns = [payloads[:, b].astype(_U64) for b in range(first, last + 1)]
         if self.byte_order == "little_endian":
             shift = first_bit % 8
@@ -105,7 +112,7 @@ class SignalLayout:
 
     def decode(self, payloads: np.ndarray) -> np.ndarray:
         """Physical values of every row, as cantools' decode(decode_choices=False) gives them."""
-        raw = self.raw(payloads)
+        raw = self.raw(payloads)   # a new array: worked in place below (the same values, fewer copies)
         if self.is_float:
             if self.length == 32:
                 value = raw.astype(np.uint32).view(np.float32).astype(np.float64)
@@ -113,30 +120,38 @@ class SignalLayout:
                 value = raw.view(np.float64)
             else:
                 raise ValueError(f"signal {self.name}: a float signal must be 32 or 64 bits")
-        elif self.is_signed:
-            if self.length == 64:
-                value = raw.view(np.int64)
-            else:
-                sign = np.int64(1 << (self.length - 1))
-                value = (raw.astype(np.int64) ^ sign) - sign
         elif self.length == 64:
-            value = raw  # uint64: would not fit int64
+            value = raw.view(np.int64) if self.is_signed else raw  # unsigned: uint64, would not fit int64
         else:
-            value = raw.astype(np.int64)
+            value = raw.view(np.int64)   # below 2**length: the same value as int64
+            if self.is_signed:
+                sign = np.int64(1 << (self.length - 1))
+                value ^= sign
+                value -= sign
         if self.scaling == "identity":
             return value
         if self.scaling == "integer":
             bound = (1 << self.length) * abs(self.scale) + abs(self.offset)
             if bound < 2**63:
-                return value.astype(np.int64) * np.int64(self.scale) + np.int64(self.offset)
+                value = value.astype(np.int64, copy=False)
+                value *= np.int64(self.scale)
+                value += np.int64(self.offset)
+                return value
             return np.array([int(v) * self.scale + self.offset for v in value.tolist()], dtype=object)
         if isinstance(self.scale, int) and not self.is_float:
             # an integer scale with a fractional offset: cantools multiplies the integers
             # exactly and rounds once when it adds the offset; so must we
             if (1 << self.length) * abs(self.scale) < 2**63:
-                return (value.astype(np.int64) * np.int64(self.scale)).astype(np.float64) + self.offset
+                value = value.astype(np.int64, copy=False)
+                value *= np.int64(self.scale)
+                scaled = value.astype(np.float64)
+                scaled += self.offset
+                return scaled
             return np.array([int(v) * self.scale + self.offset for v in value.tolist()], dtype=np.float64)
-        return value.astype(np.float64) * self.scale + self.offset
+        scaled = value.astype(np.float64)
+        scaled *= self.scale
+        scaled += self.offset
+        return scaled
 
 
 @dataclass(frozen=True)

@@ -295,7 +295,7 @@ class LogDecoder:
         counts.length_errors += int(np.count_nonzero(~right_length))
         state = self.state[layout.name]
         if times.size:
-            self.summary.backward_steps += int(np.count_nonzero(np.diff(times, prepend=state.last_time_s) < 0))
+            self.summary.backward_steps += int(times[0] < state.last_time_s) + int(np.count_nonzero(times[1:] < times[:-1]))
             state.last_time_s = float(times[-1])
         index, times, payload = _rows_of(right_length, index, times, payload)
         payloads = (np.ascontiguousarray(payload[:, : layout.length]) if payload.shape[1] >= layout.length
@@ -304,13 +304,13 @@ class LogDecoder:
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
         payloads, index, times = _rows_of(crc_good, payloads, index, times)
+        table = layout.decode(payloads)
         in_range = rows_within_tables(layout, payloads, self.allowed[layout.name])
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
-            payloads, index, times = payloads[in_range], index[in_range], times[in_range]
-        counter_signal = layout.signal("Counter")
-        counter = counter_signal.decode(payloads)
-        modulus = 1 << counter_signal.length
+            table, index, times = {k: v[in_range] for k, v in table.items()}, index[in_range], times[in_range]
+        counter = table["Counter"]
+        modulus = 1 << layout.signal("Counter").length
         check = check_counters(counter, modulus, previous=state.last_counter)
         repeated = check.repeated
         if counter.size:
@@ -319,8 +319,8 @@ class LogDecoder:
         counts.repeated += int(np.count_nonzero(repeated))
         keep = ~repeated
         counts.kept += int(np.count_nonzero(keep))
-        payloads, times, index = _rows_of(keep, payloads, times, index)
-        table = layout.decode(payloads)
+        *columns, times, index = _rows_of(keep, *table.values(), times, index)
+        table = dict(zip(table, columns))
         table["time_s"] = times
         table["_index"] = index
         return table, bad_index

@@ -5,9 +5,9 @@ Streaming, so memory does not grow with the log: frames come as arrays, block by
 (``host_tools.canbus.blocks.open_log``: numpy readers for .blf and .log, python-can's
 reader for the other formats), are processed in chunks of ``CHUNK_FRAMES``, grouped by
 ID, checked and decoded with numpy (``host_tools.contract.e2e``,
-``host_tools.contract.layouts``), and every output column is appended to a spool file
-on disk (``output``); the output is assembled from the spool files at the end, block by
-block. Counter unwrapping is ``counters``, the IMU reassembly and gap table ``imu``.
+``host_tools.contract.layouts``), and every output column is appended to the spool
+(``output``: held in memory up to a budget, spilled to disk past it); the output is
+written from the spool at the end. Counter unwrapping is ``counters``, the IMU reassembly and gap table ``imu``.
 
 Integrity rule per message (the DBC's E2E rule; the counter rule is
 ``host_tools.contract.e2e.CounterCheck``, the one ``inspect`` uses too): a frame of a
@@ -498,12 +498,7 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
             return decode_log(log_path, out_path, db, keep_imu_messages, follow, python_can, own)
     reader = open_log(log_path, follow=follow, python_can=python_can)
     db = _compiled(db)
-    try:
-        spool_dir = tempfile.TemporaryDirectory(dir=out_path.parent, prefix=f".{out_path.name}.")
-    except OSError as exc:
-        raise CommandError(f"{out_path.parent}: cannot write there: {exc.strerror or exc}") from None
-    with spool_dir as tmp:
-        spool = Spool(Path(tmp))
+    with Spool(out_path.parent, prefix=f".{out_path.name}.") as spool:
         for key, (dtype, tail) in imu_columns().items():
             spool.ensure(key, dtype, tail)
         decoder = LogDecoder(db, str(log_path), spool, keep_imu_messages)

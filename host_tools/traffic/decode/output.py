@@ -1,63 +1,198 @@
-"""The decoded output: columns spooled to disk chunk by chunk (``Spool``), then assembled
-into an ``.npz`` (zip64, stored, streamed in blocks) or one CSV per table, each written
-to its temporary of ``host_tools.outputs`` (replaced when the whole decode succeeded;
-docs/decoded-format.md).
+"""The decoded output: columns gathered chunk by chunk (``Spool``: the chunk arrays held in
+memory up to a byte budget, spilled to raw files on disk past it), then assembled into an
+``.npz`` (zip64, stored, written straight from the held arrays) or one CSV per table, each
+written to its temporary of ``host_tools.outputs`` (replaced when the whole decode
+succeeded; docs/decoded-format.md).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import shutil
+import tempfile
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+from zlib_ng import zlib_ng
 
+from host_tools.exceptions import CommandError
 from host_tools.outputs import OutputSet
 
-SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when assembling the output
+SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when reading spilled columns back and writing CSV
+# Column bytes held in memory before they are spilled to disk: a 10-min 200 Hz classic log's
+# output (35 MiB; 64 MiB is ~18 min with the raw IMU messages, ~1 h without) is written straight
+# from memory. Peak RSS of decode_log on 0.5 / 1 / 4 h logs (spool session 4, load ~2.5):
+# budget 64 MiB 271/284/291 MiB, 128 MiB 274/354/379, 256 MiB 276/392/481 (all on disk, before:
+# 1 / 4 h 224/232). Past the budget every byte goes to disk whatever the budget.
+SPOOL_MEMORY_BYTES = 64 << 20
 
 
 class Spool:
-    """Columns appended chunk by chunk to raw files (C-order bytes) in a temporary directory."""
+    """Output columns appended chunk by chunk: the arrays themselves are held in memory until
+    they total ``memory_bytes``, then every held array is spilled (appended, C-order bytes)
+    to its column's raw file in a temporary folder made in ``directory`` at the first spill,
+    and holding starts again. So memory stays bounded whatever the log's length, and a log
+    whose output fits the budget touches the disk once, when the output is written.
 
-    def __init__(self, directory: Path):
-        self.dir = directory
+    A context manager: on exit the temporary folder (if any) is removed. Writing the spill
+    files fails as ``CommandError`` (one line: a full disk, a file size limit).
+    """
+
+    def __init__(self, directory: Path, prefix: str = ".spool.", memory_bytes: int | None = None):
+        self.directory, self.prefix = Path(directory), prefix
+        self.memory_bytes = SPOOL_MEMORY_BYTES if memory_bytes is None else memory_bytes
         self.columns: dict[str, tuple[np.dtype, tuple[int, ...], int]] = {}  # dtype, row shape, rows
+        self._held: dict[str, list[np.ndarray]] = {}   # the rows after the spilled ones, in order
+        self._held_bytes = 0
+        self._spilled: dict[str, int] = {}             # rows in the column's raw file
         self._files: dict[str, Path] = {}
+        self._dir: Path | None = None
 
-    def raw_file(self, key: str) -> Path:
-        if key not in self._files:
-            self._files[key] = self.dir / f"{len(self._files)}.bin"
-        return self._files[key]
+    def __enter__(self) -> Spool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._held.clear()
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None
 
     def append(self, key: str, values: np.ndarray) -> None:
+        """Add rows to column ``key``. The array is held, not copied (unless it is a view of
+        a larger one, which would hold more than the budget counts): it is made read-only,
+        so that a later write to it fails instead of changing the output."""
         values = np.ascontiguousarray(values)
         dtype, tail, rows = self.columns.get(key, (values.dtype, values.shape[1:], 0))
         if values.dtype != dtype or values.shape[1:] != tail:
             raise ValueError(f"spool {key}: {values.dtype}{values.shape[1:]} after {dtype}{tail}")
-        with open(self.raw_file(key), "ab") as f:
-            f.write(values.tobytes())
         self.columns[key] = (dtype, tail, rows + len(values))
+        self._held.setdefault(key, [])
+        if not len(values):
+            return
+        if _holds_more(values):
+            values = values.copy()
+        values.flags.writeable = False
+        self._held[key].append(values)
+        self._held_bytes += values.nbytes
+        if self._held_bytes > self.memory_bytes:
+            self._spill()
 
     def ensure(self, key: str, dtype, tail: tuple[int, ...] = ()) -> None:
         """Declare an (empty) column so that it is written even when no row comes."""
         if key not in self.columns:
             self.columns[key] = (np.dtype(dtype), tail, 0)
-            self.raw_file(key).touch()
+            self._held[key] = []
+
+    def pieces(self, key: str, start: int = 0, stop: int | None = None) -> Iterator[np.ndarray]:
+        """Rows ``start`` to ``stop`` (default: all) of a column, in pieces of any length
+        (the spilled rows read back ``SPOOL_BLOCK_ROWS`` at a time, then the held arrays)."""
+        dtype, tail, total = self.columns[key]
+        stop = total if stop is None else stop
+        spilled = self._spilled.get(key, 0)
+        if start < min(stop, spilled):
+            row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
+            with open(self._file(key), "rb") as f:
+                f.seek(start * row_bytes)
+                for first in range(start, min(stop, spilled), SPOOL_BLOCK_ROWS):
+                    block = np.empty((min(SPOOL_BLOCK_ROWS, min(stop, spilled) - first), *tail), dtype)
+                    f.readinto(memoryview(block).cast("B"))
+                    yield block
+        first = spilled
+        for held in self._held[key]:
+            if first >= stop:
+                break
+            low, high = max(start - first, 0), min(stop - first, len(held))
+            if low < high:
+                yield held[low:high]
+            first += len(held)
 
     def blocks(self, key: str, rows: int = SPOOL_BLOCK_ROWS, start: int = 0,
                stop: int | None = None) -> Iterator[np.ndarray]:
-        """Rows ``start`` to ``stop`` (default: all) of a column, ``rows`` at a time."""
-        dtype, tail, total = self.columns[key]
-        stop = total if stop is None else stop
-        row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
-        with open(self.raw_file(key), "rb") as f:
-            f.seek(start * row_bytes)
-            for first in range(start, stop, rows):
-                count = min(rows, stop - first)
-                yield np.frombuffer(f.read(count * row_bytes), dtype=dtype).reshape((-1, *tail))
+        """Rows ``start`` to ``stop`` (default: all) of a column, exactly ``rows`` at a time
+        (the last block shorter), so that blocks of columns of one table line up."""
+        gathered: list[np.ndarray] = []
+        count = 0
+        for piece in self.pieces(key, start, stop):
+            while len(piece):
+                taken, piece = piece[: rows - count], piece[rows - count:]
+                gathered.append(taken)
+                count += len(taken)
+                if count == rows:
+                    yield _joined(gathered)
+                    gathered, count = [], 0
+        if gathered:
+            yield _joined(gathered)
+
+    def _file(self, key: str) -> Path:
+        if key not in self._files:
+            self._files[key] = self._dir / f"{len(self._files)}.bin"
+        return self._files[key]
+
+    def _spill(self) -> None:
+        """Append every held array to its column's raw file; nothing is held afterwards."""
+        try:
+            if self._dir is None:
+                self._dir = Path(tempfile.mkdtemp(dir=self.directory, prefix=self.prefix))
+        except OSError as exc:
+            raise CommandError(f"{self.directory}: cannot write there: {exc.strerror or exc}") from None
+        with _writing(f"the decode's spill files in {self._dir}"):
+            for key, held in self._held.items():
+                if held:
+                    with open(self._file(key), "ab") as f:
+                        for values in held:
+                            f.write(values)
+                    self._spilled[key] = self._spilled.get(key, 0) + sum(len(v) for v in held)
+                    held.clear()
+        self._held_bytes = 0
+
+
+def _holds_more(values: np.ndarray) -> bool:
+    """Whether ``values`` is a view keeping alive a larger buffer than its own bytes."""
+    base = values.base
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    if base is None:
+        return False
+    try:
+        return memoryview(base).nbytes > values.nbytes
+    except TypeError:
+        return True
+
+
+def _joined(pieces: list[np.ndarray]) -> np.ndarray:
+    return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+
+
+@contextlib.contextmanager
+def _writing(what: str) -> Iterator[None]:
+    """An ``OSError`` while writing (a full disk: ENOSPC; a file size limit: EFBIG) as one line."""
+    try:
+        yield
+    except OSError as exc:
+        raise CommandError(f"cannot write {what}: {exc.strerror or exc}; nothing written") from None
+
+
+@contextlib.contextmanager
+def _zip_crc32_of_zlib_ng() -> Iterator[None]:
+    """zipfile computing its CRC-32 with zlib-ng's ``crc32`` instead of zlib's, while the
+    ``.npz`` is written.
+
+    zipfile has no parameter for it: ``_ZipWriteFile.write`` calls its module global
+    ``zipfile.crc32`` (``zlib.crc32``; CPython 3.11 zipfile.py) on every block it stores,
+    so the global is swapped for the duration of the write and restored after. Both compute
+    the one CRC-32 of the zip format (ISO-HDLC, the same signature and values: tested), so
+    the archive is the same, and another thread using zipfile meanwhile gets the same
+    checksums; zlib-ng's is ~4x faster (4.4 ms against 20.7 ms for 36 MB here).
+    """
+    saved = zipfile.crc32
+    zipfile.crc32 = zlib_ng.crc32
+    try:
+        yield
+    finally:
+        zipfile.crc32 = saved
 
 
 def imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
@@ -68,13 +203,15 @@ def imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
             "gimbal_outer_deg": ("float64", ()), "gimbal_inner_deg": ("float64", ())}
 
 
-def _column_blocks(spool: Spool, key: str, rate_hz: float) -> Iterator[np.ndarray]:
-    """The spooled column ``key`` block by block; ``imu_time_s`` derived from the counter."""
+def _column_blocks(spool: Spool, key: str, rate_hz: float, exact: bool = True) -> Iterator[np.ndarray]:
+    """The spooled column ``key`` in blocks (``Spool.blocks``; with ``exact=False`` in pieces
+    of any length, ``Spool.pieces``); ``imu_time_s`` derived from the counter."""
+    rows = spool.blocks if exact else spool.pieces
     if key == "imu_time_s":
-        for block in spool.blocks("imu_sample_counter"):
+        for block in rows("imu_sample_counter"):
             yield (block + 1) / rate_hz
     else:
-        yield from spool.blocks(key)
+        yield from rows(key)
 
 
 def _output_keys(spool: Spool) -> list[str]:
@@ -91,8 +228,10 @@ def _shape(spool: Spool, key: str) -> tuple[np.dtype, tuple[int, ...]]:
 
 def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float) -> Path:
     """An ``np.load``-able .npz (stored, zip64) at ``path`` (a temporary of ``host_tools.outputs``),
-    each spooled column streamed in blocks."""
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+    each spooled column written piece by piece straight from its arrays (no copy), the CRC
+    by zlib-ng (``_zip_crc32_of_zlib_ng``). A failed write is a ``CommandError``."""
+    with _writing(f"the output in {path.parent}"), _zip_crc32_of_zlib_ng(), \
+            zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
         for key, value in scalars.items():
             with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asarray(value), allow_pickle=False)
@@ -101,12 +240,8 @@ def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz:
             header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
             with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array_header_2_0(f, header)
-                if key == "imu_time_s":
-                    for block in _column_blocks(spool, key, rate_hz):
-                        f.write(block.tobytes())
-                else:
-                    with open(spool.raw_file(key), "rb") as raw:
-                        shutil.copyfileobj(raw, f, 16 << 20)
+                for piece in _column_blocks(spool, key, rate_hz, exact=False):
+                    f.write(piece)
     return path
 
 
@@ -134,7 +269,13 @@ def write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz
                outputs: OutputSet) -> list[Path]:
     """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars), each
     written to its temporary in ``outputs`` (which holds the first three already; the
-    per-message ones are added here)."""
+    per-message ones are added here). A failed write is a ``CommandError``."""
+    with _writing(f"the output in {path.parent}"):
+        return _write_csvs(path, scalars, spool, rate_hz, outputs)
+
+
+def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float,
+                outputs: OutputSet) -> list[Path]:
     base = path.with_suffix("")
     imu, gaps, summary = (base.with_name(f"{base.name}.{table}.csv") for table in ("imu", "gaps", "summary"))
     _write_table_csv(outputs.temporary(imu), [h for _, hs in _IMU_CSV for h in hs], [k for k, _ in _IMU_CSV],

@@ -1,0 +1,194 @@
+"""host_tools.traffic.decode.output: the spool (held in memory up to a budget, spilled to disk
+past it) and the .npz writer (zipfile, zlib-ng's CRC-32). Equality is the contract: the decoded
+content is the same wherever the spool kept its columns, and the same as before the spool held
+them in memory (digests taken with the spool-on-disk writer, main at 96f7f3e)."""
+
+import hashlib
+import json
+import tempfile
+import zipfile
+import zlib
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from zlib_ng import zlib_ng
+
+from host_tools.canbus.logs import LogRecorder
+from host_tools.contract.dbc import load_database
+from host_tools.exceptions import CommandError
+from host_tools.traffic.decode import output
+from host_tools.traffic.decode.decoder import decode_log
+from host_tools.traffic.decode.output import Spool
+from tests.helpers.synth_frames import encoded_frame, imu_stream
+
+DB = load_database()
+
+
+def _write(path, frames):
+    with LogRecorder(path) as rec:
+        for msg in frames:
+            rec.on_message_received(msg)
+    return path
+
+
+def _logs():
+    """Logs with every kind of column: classic with a loss, a corrupt frame, status and unknown
+    IDs (.blf); FD (.log); a device reboot (the stream again from counter 0, .log)."""
+    classic = [m for i, m in enumerate(imu_stream(3000, "classic")) if not 4000 <= i < 4420]
+    bad = classic[777]
+    classic[777] = can.Message(timestamp=bad.timestamp, arbitration_id=bad.arbitration_id,
+                               data=bytes([bad.data[0] ^ 0xFF]) + bytes(bad.data[1:]), is_extended_id=False)
+    classic += [encoded_frame("DeviceStatus", {"State": 2, "CycleCount": i}, i % 16, 1.0 + i) for i in range(20)]
+    classic += [can.Message(timestamp=20.0, arbitration_id=0x555, data=b"\x01\x02", is_extended_id=False)]
+    first = list(imu_stream(1500, "classic"))
+    again = list(imu_stream(1500, "classic", t0=first[-1].timestamp + 3.0, seed=1))
+    return {"classic.blf": classic, "fd.log": list(imu_stream(2000, "fd")), "reboot.log": first + again}
+
+
+def _content(path):
+    """{member: sha256 of its dtype, shape and data} of a decoded .npz (source_log, a path, left out)."""
+    with zipfile.ZipFile(path) as archive:
+        assert archive.testzip() is None
+    digests = {}
+    with np.load(path, allow_pickle=False) as npz:
+        for key in npz.files:
+            if key != "source_log":
+                value = npz[key]
+                digests[key] = hashlib.sha256(f"{value.dtype.str}{value.shape}".encode()
+                                              + np.ascontiguousarray(value).tobytes()).hexdigest()
+    return digests
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("logs")
+    return {name: _write(folder / name, frames) for name, frames in _logs().items()}
+
+
+# sha256 of the sorted {member: content digest} of each log's decode (with, without the raw IMU
+# messages), taken with main at 96f7f3e (the spool on disk, zlib's CRC), before this writer.
+PINNED = {
+    ("classic.blf", True): "00fcd612020112508063fe56d1f566680e2924e181c781d3ead08ed02e216130",
+    ("classic.blf", False): "5e25a4a8832ecadff208236c2ac5cbc0866bb83e3dfe248fcf563c173f2e376a",
+    ("fd.log", True): "b1e779855818e330d5bdf849106eefa49a729e6c31454f71d72349e5efb587eb",
+    ("fd.log", False): "132b30580fa5c719fb97a1a538e7f6aaaf322e8371b5f705bff7cd4af4572c59",
+    ("reboot.log", True): "1a4f7170e55faabe65fa011685d14608e1aa58711db722c2d7b60fe4bd56a1bd",
+    ("reboot.log", False): "b9a549786dd7e69132377194382219c6cf96ba65736a9511f59c211d0ff591d8",
+}
+
+
+def _pinned_digest(content):
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+
+
+@pytest.mark.parametrize("name, raw", sorted(PINNED))
+def test_the_content_is_what_it_was_whether_held_or_spilled(logs, name, raw, tmp_path, monkeypatch):
+    """Held in memory (the default budget), spilled at every append (budget 0) and spilled now
+    and then (budgets that cut the columns at odd rows): the same content, that of before."""
+    made, mkdtemp = [], tempfile.mkdtemp
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda **kw: made.append(mkdtemp(**kw)) or made[-1])
+    contents = {}
+    for budget in (None, 0, 10_000, 100_003):
+        if budget is not None:
+            monkeypatch.setattr(output, "SPOOL_MEMORY_BYTES", budget)
+        summary = decode_log(logs[name], tmp_path / "d.npz", DB, keep_imu_messages=raw)
+        contents[budget] = _content(tmp_path / "d.npz")
+        assert bool(made) == (budget is not None), budget    # a spill folder only when the budget is passed
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz"]   # and removed after
+        made.clear()
+    assert _pinned_digest(contents[None]) == PINNED[name, raw]
+    for budget, content in contents.items():
+        assert content == contents[None], budget
+    if name == "reboot.log":
+        assert len(summary.reboots) == 1
+    if name == "classic.blf":
+        assert summary.gaps and summary.missing_by_reason["crc"] == 1
+
+
+def test_the_csv_tables_are_the_same_held_or_spilled(logs, tmp_path, monkeypatch):
+    held = tmp_path / "held"
+    spilled = tmp_path / "spilled"
+    for folder, budget in ((held, None), (spilled, 5_000)):
+        folder.mkdir()
+        if budget is not None:
+            monkeypatch.setattr(output, "SPOOL_MEMORY_BYTES", budget)
+        decode_log(logs["classic.blf"], folder / "run.csv", DB)
+    names = sorted(p.name for p in held.iterdir())
+    assert "run.imu.csv" in names and "run.DeviceStatus.csv" in names
+    assert names == sorted(p.name for p in spilled.iterdir())
+    for name in names:
+        assert (held / name).read_bytes() == (spilled / name).read_bytes(), name
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=12), st.integers(0, 2_000), st.integers(1, 50),
+       st.data())
+def test_spool_rows_are_the_appended_rows_in_order(tmp_path_factory, chunks, budget, rows, data):
+    """Two columns (one of rows of 3) appended in chunks, spilled whenever ``budget`` bytes are
+    held: every range of rows reads back as appended, in pieces and in blocks of ``rows``."""
+    folder = tmp_path_factory.mktemp("spool")
+    with Spool(folder, memory_bytes=budget) as spool:
+        spool.ensure("a", np.int64)
+        expected_a, expected_b = [], []
+        for first, n in zip(np.cumsum([0, *chunks]), chunks):
+            a = np.arange(first, first + n, dtype=np.int64)
+            b = (np.arange(3 * first, 3 * (first + n)) % 2 == 0).reshape(n, 3)
+            spool.append("a", a)
+            spool.append("b", b)
+            expected_a.append(a.copy())
+            expected_b.append(b.copy())
+        expected_a, expected_b = np.concatenate(expected_a), np.concatenate(expected_b)
+        assert spool.columns["a"][2] == len(expected_a) == spool.columns["b"][2]
+        start = data.draw(st.integers(0, len(expected_a)))
+        stop = data.draw(st.integers(start, len(expected_a)))
+        for key, expected in (("a", expected_a), ("b", expected_b)):
+            pieces = list(spool.pieces(key, start, stop))
+            assert all(len(p) for p in pieces)
+            np.testing.assert_array_equal(np.concatenate([expected[:0], *pieces]), expected[start:stop])
+            blocks = list(spool.blocks(key, rows, start, stop))
+            assert [len(b) for b in blocks[:-1]] == [rows] * (len(blocks) - 1)
+            np.testing.assert_array_equal(np.concatenate([expected[:0], *blocks]), expected[start:stop])
+        spilled = list(folder.iterdir())
+    assert list(folder.iterdir()) == []
+    assert bool(spilled) == (budget < (expected_a.nbytes + expected_b.nbytes) and len(expected_a) > 0)
+
+
+def test_the_spool_holds_arrays_read_only_and_copies_a_small_view_of_a_large_one(tmp_path):
+    with Spool(tmp_path) as spool:
+        mine = np.arange(10.0)
+        spool.append("x", mine)
+        with pytest.raises(ValueError):
+            mine[0] = 1.0                        # held, not copied: a later change would change the output
+        large = np.arange(1000.0)
+        spool.append("x", large[:10])            # holding the view would hold 8 kB for 80 bytes
+        held = list(spool.pieces("x"))
+        assert np.shares_memory(held[0], mine) and not np.shares_memory(held[1], large)
+        with pytest.raises(ValueError, match="float64"):
+            spool.append("x", np.arange(3))
+
+
+def test_a_spill_that_cannot_be_written_is_one_line(tmp_path):
+    """The output's folder removed during the decode: the first spill cannot make its folder."""
+    with Spool(tmp_path / "removed", memory_bytes=100) as spool:
+        spool.append("x", np.arange(10.0))
+        with pytest.raises(CommandError, match=r"removed: cannot write there: No such file or directory$"):
+            spool.append("x", np.arange(10.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=5000), st.integers(0, 2**32 - 1))
+def test_zlib_ng_crc32_is_zlibs(data, start):
+    """The .npz's CRC-32 comes from zlib-ng: the same function as zlib's (which zipfile uses)."""
+    assert zlib_ng.crc32(data, start) == zlib.crc32(data, start)
+    assert zlib_ng.crc32(memoryview(data)) == zlib.crc32(data)
+
+
+def test_the_npz_is_checked_by_zipfile_and_zipfile_is_left_as_it_was(logs, tmp_path):
+    decode_log(logs["fd.log"], tmp_path / "d.npz", DB)
+    assert zipfile.crc32 is zlib.crc32
+    with zipfile.ZipFile(tmp_path / "d.npz") as archive:
+        assert archive.testzip() is None                  # every member's CRC, by zlib
+        assert all(info.compress_type == zipfile.ZIP_STORED for info in archive.infolist())

@@ -73,7 +73,8 @@ CAN_MSG_EXT = 0x80000000
 CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)  # python-can util
 # record size after the object headers, per type (python-can's CAN_MSG_STRUCT and friends)
 RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
-GROUP_BYTES = 8 << 20       # decompressed bytes parsed together
+GROUP_BYTES = 8 << 20       # decompressed bytes parsed together (the first groups smaller: see _blocks)
+FIRST_GROUP_BYTES = 1 << 20
 CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
 BLOCK_QUEUE = 2             # blocks parsed ahead of the caller
 _DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
@@ -138,16 +139,21 @@ class BlfBlocks:
 
     # -- the object stream: containers' data to FrameBlocks -------------------------
     def _blocks(self) -> Iterator[FrameBlock]:
-        """The frames of the containers ``_containers`` reads, in groups of ``group_bytes``."""
+        """The frames of the containers ``_containers`` reads, in groups of ``group_bytes``;
+        the first group is ``FIRST_GROUP_BYTES`` and each next one twice the one before up
+        to ``group_bytes``, so that the caller (the decoder) starts on the first frames
+        early, while the reader reads on, instead of waiting for a whole group."""
         problem = None
+        group_bytes = min(FIRST_GROUP_BYTES, self.group_bytes)
         with closing(prefetch(self._containers(), CONTAINER_QUEUE)) as containers:
             for kind, pos, payload in containers:
                 if kind == _DATA:
                     self._pending.append(payload)
                     self._pending_at.append(pos)
                     self._pending_bytes += len(payload)
-                    if self._pending_bytes >= self.group_bytes:
+                    if self._pending_bytes >= group_bytes:
                         yield from self._flush()
+                        group_bytes = min(2 * group_bytes, self.group_bytes)
                 elif kind == _FLUSH:
                     yield from self._flush()
                 elif kind == _CUT:

@@ -59,6 +59,7 @@ from host_tools.traffic.decode.imu import IMU_FORMATS, IMU_MESSAGES, ImuAssemble
 from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, write_npz
 
 CHUNK_FRAMES = 200_000
+FIRST_CHUNK_FRAMES = 16_384   # the first chunk of a log at least; each next one twice that, up to CHUNK_FRAMES
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
 FEW_KEYS = 16                 # IDs in a chunk found one pass each (more: one stable sort)
 
@@ -176,6 +177,7 @@ class LogDecoder:
         self._last_sync: tuple[int, int] | None = None   # (frame index, SampleCounter) of the last intact ImuSync
         self._pending: list[tuple[FrameBlock, np.ndarray]] = []
         self._in_chunk = 0
+        self._chunk_at_least = FIRST_CHUNK_FRAMES
 
     # -- per chunk ------------------------------------------------------------
     def consume(self, blocks: Iterable[FrameBlock]) -> None:
@@ -203,7 +205,12 @@ class LogDecoder:
             self._flush()
 
     def _feed(self, block: FrameBlock, index: np.ndarray) -> None:
-        """Gather frames into chunks of ``CHUNK_FRAMES``, processing each full one."""
+        """Gather frames into chunks of at most ``CHUNK_FRAMES``, processing each full one,
+        and at the end of a block the frames gathered once they are at least the chunk size
+        of the moment (``FIRST_CHUNK_FRAMES``, doubled at each chunk up to ``CHUNK_FRAMES``):
+        the reader's blocks are processed as they come (no copy joining pieces of two), and
+        the first ones without waiting for a whole chunk. (How the frames are cut into
+        chunks does not change the output.)"""
         while len(block):
             room = CHUNK_FRAMES - self._in_chunk
             self._pending.append((block.take(slice(0, room)), index[:room]))
@@ -211,9 +218,12 @@ class LogDecoder:
             block, index = block.take(slice(room, None)), index[room:]
             if self._in_chunk >= CHUNK_FRAMES:
                 self._flush()
+        if self._in_chunk >= self._chunk_at_least:
+            self._flush()
 
     def _flush(self) -> None:
         if self._pending:
+            self._chunk_at_least = min(2 * self._chunk_at_least, CHUNK_FRAMES)
             pending, self._pending, self._in_chunk = self._pending, [], 0
             self._process(*_joined(pending))
 

@@ -134,6 +134,24 @@ def test_chunk_boundaries_do_not_change_the_result(tmp_path, monkeypatch):
             np.testing.assert_array_equal(whole[key], chunked[key], err_msg=key)
 
 
+def test_growing_reader_blocks_and_chunks_do_not_change_the_result(tmp_path, monkeypatch):
+    """The BLF reader's first groups and the decoder's first chunks grow from small (so that
+    decoding starts early): here a block per BLF container, and a chunk at each block's end."""
+    from host_tools.canbus import blf_blocks
+
+    frames = [m for m in imu_stream(3000, "classic") if _sample_of(m) not in (700, 1500)]
+    _, whole = _decode(tmp_path, frames, name="whole", suffix=".blf")
+    monkeypatch.setattr(blf_blocks, "FIRST_GROUP_BYTES", 2048)
+    monkeypatch.setattr(decode_module, "FIRST_CHUNK_FRAMES", 50)
+    blocks = [len(b) for b in blf_blocks.BlfBlocks(tmp_path / "whole.blf")]
+    assert len(blocks) >= 5 and max(blocks) < 3000
+    _, ramped = _decode(tmp_path, frames, name="ramped", suffix=".blf")
+    assert set(whole) == set(ramped)
+    for key in whole:
+        if key != "source_log":
+            np.testing.assert_array_equal(whole[key], ramped[key], err_msg=key)
+
+
 def test_unknown_ids_wrong_lengths_and_status_messages(tmp_path):
     import can
     frames = list(imu_stream(100, "classic"))

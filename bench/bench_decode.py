@@ -175,10 +175,14 @@ def check_fast_writer(directory: Path, minutes: float) -> None:
     fast.unlink()
 
 
-def _best_s(run, repeats: int):
-    """(best wall-clock seconds of ``repeats`` calls of ``run``, what the last call returned)."""
+def _best_s(run, repeats: int, fresh: Path | None = None):
+    """(best wall-clock seconds of ``repeats`` calls of ``run``, what the last call returned).
+    ``fresh``: the output the call writes, removed before each call (not timed), so that each
+    one writes a new file as the first decode of a log does (see ``readers``)."""
     best = float("inf")
     for _ in range(repeats):
+        if fresh is not None:
+            fresh.unlink(missing_ok=True)
         start = time.perf_counter()
         result = run()
         best = min(best, time.perf_counter() - start)
@@ -189,13 +193,19 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     """python-can's reader alone, the vectorised reader alone, today's path and the vectorised
     path end to end (file -> .npz), in one run on the same logs, each the best of ``repeats``.
     The last column is issue 15's ratio: the vectorised path file -> .npz against python-can's
-    reader alone (which builds the frames and decodes nothing)."""
+    reader alone (which builds the frames and decodes nothing).
+
+    Each decode writes a new .npz, as the first decode of a log does. Replacing an existing
+    output costs more on this machine's ext4 (``auto_da_alloc`` starts writing the new file
+    back at the rename, and the old one's blocks are freed with ``discard``: about 18 ms for
+    36 MB, measured); that figure is printed below the table."""
     db = load_database()
     print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process, best of "
           f"{repeats} ({load()})")
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}")
     logs = {}
+    replacing = []
     for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S),
                               (".mf4", ".mf4", 0.0)):   # .mf4: python-can's MF4Reader against asammdf's columns
         log = directory / f"e2e{'_epoch' if t0 else ''}{suffix}"
@@ -205,13 +215,18 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
         python_can_s, n = _best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
         vector_s, m = _best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
         assert n == m == frames
-        today_s, today = _best_s(lambda: decode_log(log, directory / "today.npz", db, python_can=True), repeats)
-        decode_s, vector = _best_s(lambda: decode_log(log, directory / "vector.npz", db), repeats)
+        today_npz, vector_npz = directory / "today.npz", directory / "vector.npz"
+        today_s, today = _best_s(lambda: decode_log(log, today_npz, db, python_can=True), repeats, today_npz)
+        decode_s, vector = _best_s(lambda: decode_log(log, vector_npz, db), repeats, vector_npz)
+        replace_s, _ = _best_s(lambda: decode_log(log, vector_npz, db), repeats)
+        replacing.append(f"{label} {replace_s:.3f} s ({python_can_s / replace_s:.1f}x)")
         assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
         print(f"{label:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
               f"{python_can_s / vector_s:>6.1f}x{frames / today_s:>16,.0f}{frames / decode_s:>17,.0f}"
               f"{today_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x")
     print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has")
+    print(f"  each decode wrote a new .npz; replacing an existing one instead, the vectorised path (and its ratio "
+          f"to python-can's reader): {', '.join(replacing)}")
     return logs
 
 
@@ -231,9 +246,12 @@ print(decoded)
 """
 
 
-def _process_s(argv: list[str], repeats: int) -> float:
+def _process_s(argv: list[str], repeats: int, fresh: Path | None = None) -> float:
+    """Best wall-clock seconds of ``repeats`` runs of ``argv``; ``fresh`` as in ``_best_s``."""
     best = float("inf")
     for _ in range(repeats):
+        if fresh is not None:
+            fresh.unlink(missing_ok=True)
         start = time.perf_counter()
         subprocess.run(argv, cwd=REPO, check=True, capture_output=True, timeout=3600)
         best = min(best, time.perf_counter() - start)
@@ -243,11 +261,11 @@ def _process_s(argv: list[str], repeats: int) -> float:
 def processes(logs: dict[str, Path], directory: Path, repeats: int) -> None:
     """Whole processes, start-up included: `rins-host decode` against the hand-written peer."""
     host = [sys.executable, "-m", "host_tools.cli"]
-    print(f"== whole processes (best of {repeats}; start-up included), {load()}")
+    print(f"== whole processes (best of {repeats}; start-up included; each decode writes a new .npz), {load()}")
     print(f"{'log':<6}{'LogReader + Message.decode s':>30}{'rins-host decode s':>20}{'ratio':>8}")
     for suffix, log in logs.items():
         peer = _process_s([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)
-        ours = _process_s([*host, "decode", str(log), "-o", str(directory / "p.npz")], repeats)
+        ours = _process_s([*host, "decode", str(log), "-o", str(directory / "p.npz")], repeats, directory / "p.npz")
         print(f"{suffix:<6}{peer:>30.2f}{ours:>20.2f}{peer / ours:>7.1f}x")
     small = directory / "small.blf"
     write_log(small, 0.5)

@@ -126,6 +126,14 @@ class Spool:
         if gathered:
             yield _joined(gathered)
 
+    def release(self, key: str) -> None:
+        """Drop column ``key`` (it has been written): its held arrays are freed and its spill
+        file removed at once (its dirty pages dropped, never written back), not at the end."""
+        del self.columns[key], self._held[key]
+        self._spilled.pop(key, None)
+        if key in self._files:
+            self._files.pop(key).unlink()
+
     def _file(self, key: str) -> Path:
         if key not in self._files:
             self._files[key] = self._dir / f"{len(self._files)}.bin"
@@ -228,8 +236,9 @@ def _shape(spool: Spool, key: str) -> tuple[np.dtype, tuple[int, ...]]:
 
 def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float) -> Path:
     """An ``np.load``-able .npz (stored, zip64) at ``path`` (a temporary of ``host_tools.outputs``),
-    each spooled column written piece by piece straight from its arrays (no copy), the CRC
-    by zlib-ng (``_zip_crc32_of_zlib_ng``). A failed write is a ``CommandError``."""
+    each spooled column written piece by piece straight from its arrays (no copy) and then
+    released from ``spool`` (which is used up), the CRC by zlib-ng (``_zip_crc32_of_zlib_ng``).
+    A failed write is a ``CommandError``."""
     with _writing(f"the output in {path.parent}"), _zip_crc32_of_zlib_ng(), \
             zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
         for key, value in scalars.items():
@@ -242,6 +251,8 @@ def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz:
                 np.lib.format.write_array_header_2_0(f, header)
                 for piece in _column_blocks(spool, key, rate_hz, exact=False):
                     f.write(piece)
+            if key != "imu_sample_counter":    # imu_time_s, next, is derived from it
+                spool.release("imu_sample_counter" if key == "imu_time_s" else key)
     return path
 
 

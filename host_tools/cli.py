@@ -24,7 +24,6 @@ import os
 import pkgutil
 import signal
 import sys
-from importlib import metadata
 
 from host_tools import commands
 from host_tools.arguments import OneLineParser
@@ -40,11 +39,23 @@ def _command_modules(only: str | None = None):
         yield importlib.import_module(f"{commands.__name__}.{name}")
 
 
-def _version() -> str:
-    try:
-        return metadata.version("rins-gimbal-can")
-    except metadata.PackageNotFoundError:     # run from a source tree that is not installed
-        return "unknown (not installed)"
+class _VersionAction(argparse.Action):
+    """``--version``: the installed package's version, looked up only when asked for
+    (importlib.metadata costs about 20 ms of every rins-host start-up otherwise)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0,
+                         help=help or "show the program's version number and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from importlib import metadata
+
+        try:
+            version = metadata.version("rins-gimbal-can")
+        except metadata.PackageNotFoundError:     # run from a source tree that is not installed
+            version = "unknown (not installed)"
+        print(f"rins-host {version}")    # on stdout, as argparse's own version action prints it
+        parser.exit()
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -53,7 +64,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         prog="rins-host",
         description="Bench host tools for a dual-axis RINS gimbal controller on CAN.",
     )
-    parser.add_argument("--version", action="version", version=f"rins-host {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules(command):
         p = sub.add_parser(

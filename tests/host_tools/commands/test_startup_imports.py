@@ -42,3 +42,13 @@ def test_a_named_mf4_is_read_with_asammdf(tmp_path):
             writer.on_message_received(can.Message(timestamp=i, arbitration_id=0x700, data=b"\x01"))
     status, loaded = _probe("rins-host", "inspect", str(log))
     assert {"can", "asammdf"} <= loaded
+
+
+def test_the_version_is_looked_up_only_for_version(tmp_path):
+    """importlib.metadata (about 20 ms of start-up) only when --version asks for it."""
+    probe = _PROBE.replace("('can', 'asammdf', 'pandas')", "('importlib.metadata',)")
+    outputs = [subprocess.run([sys.executable, "-c", probe, "rins-host", *argv], capture_output=True, text=True,
+                              timeout=120, check=True).stdout.splitlines() for argv in (["decode", "--help"],
+                                                                                         ["--version"])]
+    assert outputs[0][-1].split() == ["0"]
+    assert outputs[1][0].startswith("rins-host 0.") and outputs[1][-1].split() == ["0", "importlib.metadata"]

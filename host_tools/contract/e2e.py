@@ -14,7 +14,8 @@ rule; the DBC is the only thing the two share):
   byte each, in step order.
 
 Every CRC is computed by ``crccheck``; the vectorised :func:`batch_frame_crc` uses
-256-entry tables that crccheck itself computes (no CRC table is typed in here).
+tables derived from the 256-entry tables that crccheck itself computes (no CRC table is
+typed in here).
 """
 
 from __future__ import annotations
@@ -135,8 +136,33 @@ def _register_table(crc: type[CrcBase]) -> np.ndarray:
     return np.array([crc.calc(bytes([b]), initvalue=0) ^ crc.xor_output() for b in range(256)], dtype=dtype)
 
 
+@lru_cache(maxsize=None)
+def _pair_tables(crc: type[CrcBase], length: int) -> np.ndarray:
+    """P[j, v]: what the two payload bytes ``2j, 2j + 1`` (``v``, little-endian) of an
+    ``length``-byte frame add (XOR) to its CRC register, shape (length // 2, 65536).
+
+    The register update ``reg' = advance(reg) ^ T[b]`` (``advance``: one zero byte in) is
+    linear, so the register after all the covered bytes is ``advance^m(start) ^ XOR_k
+    G_k[b_k]``, with ``G_k[b] = advance^(length - 1 - k)(T[b])`` the part of byte ``b`` at
+    position ``k`` (zero for the stored Crc bytes); ``P`` pairs the ``G_k``. ``T`` is
+    ``_register_table``'s, computed by crccheck.
+    """
+    table = _register_table(crc)
+    shift, mask = crc.width() - 8, (1 << crc.width()) - 1
+    part = np.zeros((length + length % 2, 256), table.dtype)
+    reg = table.astype(np.uint32)
+    for k in range(length - 1, crc.bytewidth() - 1, -1):
+        part[k] = reg
+        reg = ((reg << 8) & mask) ^ table[(reg >> shift) & 0xFF]
+    low, high = part[0::2], part[1::2]   # P[j, high << 8 | low] = G_2j[low] ^ G_2j+1[high]
+    return (high[:, :, None] ^ low[:, None, :]).reshape(len(low), 1 << 16)
+
+
 def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     """:func:`frame_crc` of every row of an array of payloads, vectorised over rows.
+
+    The CRC is affine in the payload bytes (``_pair_tables``): the CRC of the frame with
+    zero bytes, XOR one table look-up per two bytes.
 
     Parameters
     ----------
@@ -153,21 +179,20 @@ def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     payloads = np.asarray(payloads, dtype=np.uint8)
     if payloads.ndim != 2:
         raise ValueError("payloads must be an (n, L) array")
-    crc = _crc_class(payloads.shape[1])
-    table = _register_table(crc)
-    dtype = table.dtype
-    shift = crc.width() - 8
-    mask = (1 << crc.width()) - 1
-    start = crc(initvalue=None)
-    start.process(_id_bytes(frame_id))
-    reg = np.full(payloads.shape[0], start.value(), dtype=dtype)
-    for column in payloads[:, crc.bytewidth():].T:
-        if shift == 0:      # 8 bits: the shifted-out register is all of it
-            reg = np.take(table, reg ^ column)
-            continue
-        index = ((reg >> shift) ^ column) & 0xFF
-        reg = ((reg.astype(np.uint32) << 8) & mask).astype(dtype) ^ np.take(table, index)
-    return reg ^ dtype.type(crc.xor_output())
+    n, length = payloads.shape
+    crc = _crc_class(length)
+    tables = _pair_tables(crc, length)
+    out = np.full(n, frame_crc(frame_id, bytes(length)), tables.dtype)
+    if n == 0:
+        return out
+    if length % 2:   # an odd length: a zero byte after the last one adds nothing (its table is zero)
+        payloads = np.concatenate([payloads, np.zeros((n, 1), np.uint8)], axis=1)
+    pairs = np.ascontiguousarray(payloads).view("<u2")   # (n, pairs): bytes 2j | 2j + 1 << 8
+    index = np.empty(n, np.intp)
+    for j in range(crc.bytewidth() // 2, tables.shape[0]):   # (CRC-16: pair 0 is the stored Crc)
+        np.copyto(index, pairs[:, j])
+        out ^= tables[j][index]
+    return out
 
 
 def batch_stored_crc(payloads: np.ndarray) -> np.ndarray:

@@ -65,3 +65,39 @@ def test_a_full_disk_while_decode_writes_is_one_line_and_keeps_the_earlier_outpu
     assert told.format(folder=folder) in lines[0] and "nothing written" in lines[0], result.describe()
     assert_unchanged(earlier, result)
     assert sorted(folder.iterdir()) == sorted(earlier), result.describe()   # no temporary left
+
+
+# the same decode (spilling past 5 kB), Ctrl-C arriving at the Nth call of a method of the spool
+_INTERRUPTED = """
+import sys
+from host_tools.cli import main
+from host_tools.traffic.decode import output
+name, after = sys.argv[1].split(":")
+real = getattr(output.Spool, name)
+calls = [0]
+def interrupting(*args, **kwargs):
+    calls[0] += 1
+    if calls[0] == int(after):
+        raise KeyboardInterrupt
+    return real(*args, **kwargs)
+setattr(output.Spool, name, interrupting)
+output.SPOOL_MEMORY_BYTES = 5_000
+sys.exit(main(["decode", *sys.argv[2:]]))
+"""
+
+
+@pytest.mark.parametrize("where", ["_spill:3", "pieces:20"])
+def test_ctrl_c_while_spilling_or_writing_leaves_nothing_and_keeps_the_earlier_output(log, tmp_path, where):
+    """Interrupted at the third spill, or while the .npz is being written from the spool (the
+    gap table reads the spool once, then the .npz once per column)."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    out = folder / "d.npz"
+    assert _decode_limited([log, "-o", out], 1 << 30).status == 0
+    earlier = snapshot(folder)
+    proc = subprocess.run([sys.executable, "-c", _INTERRUPTED, where, str(log), "-o", str(out)],
+                          capture_output=True, text=True, timeout=120, cwd=REPO)
+    result = Outcome([where], proc.returncode, proc.stdout, proc.stderr)
+    assert result.status == 130 and result.err == "rins-host decode: interrupted\n", result.describe()
+    assert_unchanged(earlier, result)
+    assert sorted(folder.iterdir()) == sorted(earlier), result.describe()

@@ -193,7 +193,7 @@ def _zip_crc32_of_zlib_ng() -> Iterator[None]:
     so the global is swapped for the duration of the write and restored after. Both compute
     the one CRC-32 of the zip format (ISO-HDLC, the same signature and values: tested), so
     the archive is the same, and another thread using zipfile meanwhile gets the same
-    checksums; zlib-ng's is ~4x faster (4.4 ms against 20.7 ms for 36 MB here).
+    checksums; zlib-ng's is ~13x faster (1.5 ms against 19.5 ms for a 37 MB .npz, best of 10).
     """
     saved = zipfile.crc32
     zipfile.crc32 = zlib_ng.crc32

@@ -280,7 +280,7 @@ def check_counters(counters: np.ndarray, modulus: int, previous: int | None = No
     if counters.size:
         before[1:] = counters[:-1]
         before[0] = counters[0] - 1 if previous is None else previous
-    delta = counters - before
+    delta = np.subtract(counters, before, out=before)
     if modulus & (modulus - 1) == 0:   # a power of two (every Counter's): the same as % modulus, a bit mask
         delta &= modulus - 1
     else:

@@ -35,11 +35,13 @@ def full_counters(low: np.ndarray, modulus: int, previous_full: int | None,
         return low.copy()
     has_previous, has_next = previous_sync != NO_SYNC, next_sync != NO_SYNC
     upper = next_sync + SYNC_WINDOW_SAMPLES
-    resolved = upper - _mod(upper - low, modulus)
-    narrow = has_previous & (next_sync - previous_sync + 2 * SYNC_WINDOW_SAMPLES < modulus)
+    resolved = _mod(np.subtract(upper, low), modulus, in_place=True)
+    np.subtract(upper, resolved, out=resolved)
+    narrow = np.subtract(next_sync, previous_sync, out=upper) < modulus - 2 * SYNC_WINDOW_SAMPLES
+    narrow &= has_previous
     resolvable = has_next & narrow
     if resolvable.all():   # the usual chunk: every frame resolved by its syncs, none by continuity
-        return raise_to_bound(resolved, previous_sync - SYNC_WINDOW_SAMPLES, modulus)
+        return raise_to_bound(resolved, np.subtract(previous_sync, SYNC_WINDOW_SAMPLES, out=upper), modulus)
     steps = _mod(np.diff(low), modulus)
     steps[steps == 0] = modulus
     slot = np.zeros(n, np.int64) if sync_slot is None else np.asarray(sync_slot)
@@ -73,7 +75,7 @@ def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.nda
         before = np.empty_like(kept_low)
         before[0] = kept_low[0] - 1 if previous_low is None else previous_low
         before[1:] = kept_low[:-1]
-        behind = _mod(before - kept_low, modulus)
+        behind = _mod(np.subtract(before, kept_low, out=before), modulus, in_place=True)
         stale = (behind >= 1) & (behind <= SYNC_WINDOW_SAMPLES)
         if not stale.any():
             break
@@ -84,10 +86,13 @@ def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.nda
     return keep
 
 
-def _mod(values: np.ndarray, modulus: int) -> np.ndarray:
-    """``np.mod(values, modulus)`` of integers; a bit mask when ``modulus`` is a power of two
-    (every Counter's), the same values ten times faster."""
-    return values & (modulus - 1) if modulus & (modulus - 1) == 0 else np.mod(values, modulus)
+def _mod(values: np.ndarray, modulus: int, in_place: bool = False) -> np.ndarray:
+    """``np.mod(values, modulus)`` of integers (in ``values`` itself with ``in_place``); a bit mask
+    when ``modulus`` is a power of two (every Counter's), the same values ten times faster."""
+    target = values if in_place else None
+    if modulus & (modulus - 1) == 0:
+        return np.bitwise_and(values, modulus - 1, out=target)
+    return np.mod(values, modulus, out=target)
 
 
 def raise_to_bound(full: np.ndarray, lower_bound: np.ndarray, modulus: int) -> np.ndarray:

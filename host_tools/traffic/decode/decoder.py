@@ -279,7 +279,10 @@ class LogDecoder:
 
     def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
-        keys = block.arbitration_id.astype(np.int64) | np.where(block.has(EXTENDED), EXTENDED_KEY, 0)
+        keys = block.arbitration_id.astype(np.int64)
+        extended = block.has(EXTENDED)
+        if extended.any():
+            keys[extended] |= EXTENDED_KEY
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
         for key, rows in _rows_by_key(keys):

@@ -79,20 +79,22 @@ class ImuAssembler:
         return self._columns(complete, rows)
 
     def _columns(self, counter: np.ndarray, rows: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        rx_time = np.max([rows[n]["time_s"] for n in self.names], axis=0)
+        rx_time = rows[self.names[0]]["time_s"].copy()   # the latest frame's time, in the order np.max takes them
+        for name in self.names[1:]:
+            np.maximum(rx_time, rows[name]["time_s"], out=rx_time)
         if self.fmt == "classic":
-            axes = [rows[n] for n in self.names[:3]]
             gimbal = rows[self.names[3]]
-            dtheta = np.stack([a["dTheta"] for a in axes], axis=1)
-            dvel = np.stack([a["dVel"] for a in axes], axis=1)
-            gyro_sat = np.stack([a["GyroSat"] for a in axes], axis=1).astype(bool)
-            accel_sat = np.stack([a["AccelSat"] for a in axes], axis=1).astype(bool)
+            per_axis = [(rows[n], "") for n in self.names[:3]]    # (table, signal name suffix) of axes X, Y, Z
         else:
             gimbal = rows["ImuFd"]
-            dtheta = np.stack([gimbal[f"dTheta{a}"] for a in "XYZ"], axis=1)
-            dvel = np.stack([gimbal[f"dVel{a}"] for a in "XYZ"], axis=1)
-            gyro_sat = np.stack([gimbal[f"GyroSat{a}"] for a in "XYZ"], axis=1).astype(bool)
-            accel_sat = np.stack([gimbal[f"AccelSat{a}"] for a in "XYZ"], axis=1).astype(bool)
+            per_axis = [(gimbal, a) for a in "XYZ"]
+        first, suffix = per_axis[0]
+        dtheta = np.empty((counter.size, 3), first[f"dTheta{suffix}"].dtype)
+        dvel = np.empty((counter.size, 3), first[f"dVel{suffix}"].dtype)
+        gyro_sat, accel_sat = np.empty((counter.size, 3), bool), np.empty((counter.size, 3), bool)
+        for axis, (table, suffix) in enumerate(per_axis):
+            dtheta[:, axis], dvel[:, axis] = table[f"dTheta{suffix}"], table[f"dVel{suffix}"]
+            gyro_sat[:, axis], accel_sat[:, axis] = table[f"GyroSat{suffix}"], table[f"AccelSat{suffix}"]  # != 0
         outer, inner = self._unwrap_angles(gimbal["OuterAngle"], gimbal["InnerAngle"])
         return {"imu_sample_counter": counter, "imu_rx_time_s": rx_time, "imu_dtheta_rad": dtheta,
                 "imu_dvel_mps": dvel, "imu_gyro_sat": gyro_sat, "imu_accel_sat": accel_sat,
@@ -107,9 +109,16 @@ class ImuAssembler:
                 prev_wrapped, prev_unwrapped = angle[0], angle[0]
             else:
                 prev_wrapped, prev_unwrapped = self.angle_last[i], self.angle_last[2 + i]
-            steps = np.diff(np.concatenate([[prev_wrapped], angle]))
-            steps = np.mod(steps + 180.0, 360.0) - 180.0
-            out.append(prev_unwrapped + np.cumsum(steps))
+            steps = np.empty(angle.shape)   # the steps, worked in place into the unwrapped angles
+            steps[0] = angle[0] - prev_wrapped
+            np.subtract(angle[1:], angle[:-1], out=steps[1:])
+            steps += 180.0
+            if not (steps.min() >= 0.0 and steps.max() < 360.0):   # (in [0, 360) np.mod changes nothing)
+                np.mod(steps, 360.0, out=steps)
+            steps -= 180.0
+            np.cumsum(steps, out=steps)
+            steps += prev_unwrapped
+            out.append(steps)
         self.angle_last = (outer[-1], inner[-1], out[0][-1], out[1][-1])
         return out[0], out[1]
 

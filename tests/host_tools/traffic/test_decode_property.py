@@ -3,11 +3,13 @@ the samples whose frames all arrived intact, numbers them right, and the gap tab
 covers exactly the others."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from host_tools.canbus.logs import LogRecorder
 from host_tools.contract.dbc import load_database
+from host_tools.exceptions import CommandError
 from host_tools.traffic.decode import decoder as decode_module
 from host_tools.traffic.decode.decoder import decode_log
 from tests.helpers.synth_frames import imu_stream
@@ -33,6 +35,7 @@ def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch,
     frames = list(imu_stream(n, fmt, first=first))
     fault_at = {i % len(frames): kind for i, kind in faults}
     damaged: set[int] = set()  # samples with a frame lost or corrupted
+    recorded = 0
     log = tmp_path_factory.mktemp("prop") / "run.log"
     with LogRecorder(log) as rec:
         for i, msg in enumerate(frames):
@@ -49,11 +52,17 @@ def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch,
                 msg.data = data
                 damaged |= {sample} if is_imu else set()
             rec.on_message_received(msg)
+            recorded += 1
             if kind == "repeat":
                 rec.on_message_received(msg)
             if kind == "stale" and i >= 60:
                 rec.on_message_received(frames[i - 60])  # an old frame sent again
     out = log.with_suffix(".npz")
+    if not recorded:   # every frame lost (a burst over the whole stream): an empty log, nothing written
+        with pytest.raises(CommandError, match="no frame could be read"):
+            decode_log(log, out, DB)
+        assert not out.exists()
+        return
     summary = decode_log(log, out, DB)
     d = np.load(out)
     expected = [k for k in range(first, first + n) if k not in damaged]

@@ -36,6 +36,9 @@ CLASSIC_COUNTER_MODULUS = 1 << 12  # ImuClassic* Counter: low 12 bits of the sam
 #: A full sample counter this far behind the latest one: the device started counting again
 #: (a reboot, or a log appended to itself), not an old sample arriving late.
 REBOOT_DROP_SAMPLES = 128
+#: A run of clock counters shorter than this goes to the clock frame by frame: a numpy pass
+#: costs more than a few frames one by one.
+SHORT_RUN = 8
 
 
 class DeviceClock:
@@ -454,13 +457,20 @@ class DeviceObserver:
         walls = block.timestamp_s[rows]
         bounds = [0, *(np.flatnonzero(kind[1:] != kind[:-1]) + 1).tolist(), rows.size]
         for first, end in zip(bounds[:-1], bounds[1:]):
-            if classic[first]:   # a run of ImuClassicGimbal frames: one batch
-                self.clock.on_classic_counters(counter[first:end], walls[first:end])
-            elif not status[first]:   # a run of ImuSync and ImuFd frames: one batch
-                self.clock.on_full_counters(counter[first:end], walls[first:end], rate[first:end])
-            else:
+            if status[first]:
                 for k, wall_s in enumerate(walls[first:end].tolist(), start=first):
                     self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
+            elif end - first < SHORT_RUN:   # (classic logs: an ImuSync between runs of 20 gimbal frames)
+                for count, wall_s, rate_hz in zip(counter[first:end].tolist(), walls[first:end].tolist(),
+                                                  rate[first:end].tolist()):
+                    if classic[first]:
+                        self.clock.on_classic_counter(count, wall_s)
+                    else:
+                        self.clock.on_full_counter(count, wall_s, rate_hz or None)
+            elif classic[first]:   # a run of ImuClassicGimbal frames: one batch
+                self.clock.on_classic_counters(counter[first:end], walls[first:end])
+            else:   # a run of ImuSync and ImuFd frames: one batch
+                self.clock.on_full_counters(counter[first:end], walls[first:end], rate[first:end])
 
     def _on_counter(self, name: str, counter: int, wall_s: float, rate_hz: int | None) -> None:
         if name == "ImuClassicGimbal":

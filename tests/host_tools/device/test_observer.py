@@ -137,3 +137,41 @@ def test_a_run_of_full_counters_in_one_batch_moves_the_clock_as_one_by_one(runs,
             counters.append(counter), walls.append(wall_s), rates.append(rate)
         batch.on_full_counters(np.array(counters, np.int64), np.array(walls), np.array(rates, np.int64))
         assert vars(one) == vars(batch)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_blocks_move_the_clock_and_timeline_as_the_frames_one_by_one(data):
+    """DeviceObserver.on_intact_frames (runs of counters in batches, short runs frame by frame;
+    fed by inspect's TrafficStats in chunks of any size) against on_message per frame: classic
+    and FD streams with ImuSync, DeviceStatus, corrupt frames, older samples, a reboot."""
+    from host_tools.canbus.frames import FrameBlock
+    from host_tools.traffic.inspect import TrafficStats
+
+    fmt = data.draw(st.sampled_from(["classic", "fd"]))
+    n = data.draw(st.integers(10, 400))
+    frames = list(imu_stream(n, fmt, sync_every=data.draw(st.sampled_from([1, 3, 20])),
+                             first=data.draw(st.sampled_from([0, 4000, 70_000]))))
+    frames += [encoded_frame("DeviceStatus", _status(step=k // 3), k % 16, 0.02 * k + 0.001) for k in range(n // 4)]
+    if data.draw(st.booleans()):
+        frames += list(imu_stream(30, fmt, sync_every=7, t0=frames[-1].timestamp + 1.0))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    stream = []
+    for msg in sorted(frames, key=lambda m: m.timestamp):
+        r = rng.random()
+        if r < 0.03:
+            msg.data[rng.integers(len(msg.data))] ^= 1 << int(rng.integers(8))
+        elif r < 0.06 and stream:
+            stream.insert(max(0, len(stream) - int(rng.integers(1, 30))), msg)   # an older sample, late
+            continue
+        stream.append(msg)
+    db = load_database()
+    one = DeviceObserver(db)
+    for msg in stream:
+        one.on_message(msg)
+    stats = TrafficStats(db, chunk_frames=data.draw(st.integers(1, 300)))
+    stats.add_block(FrameBlock.from_messages(stream))
+    batch = stats.report().observer
+    assert vars(one.clock) == vars(batch.clock)
+    assert (one.timeline.segments, one.timeline.faults, one.timeline.last_status) == \
+        (batch.timeline.segments, batch.timeline.faults, batch.timeline.last_status)

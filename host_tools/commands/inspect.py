@@ -66,6 +66,12 @@ def _inspect_log(path: Path, stats: TrafficStats) -> str | None:
             stats.add_block(block)
     except LogReadError as exc:
         stopped = str(exc)
+    return reading_problem(reader, stopped)
+
+
+def reading_problem(reader, stopped: str | None) -> str | None:
+    """What went wrong reading a log with ``reader`` (``open_log``'s): the damaged stretches it
+    skipped, then ``stopped`` (where it stopped early); None if nothing."""
     if reader.damaged:
         first = reader.damaged[0]
         skipped = f"skipped {len(reader.damaged)} damaged stretch(es), first at frame {first.frame_index}: " \

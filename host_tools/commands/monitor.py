@@ -9,8 +9,10 @@ import time
 from pathlib import Path
 
 import can
+import numpy as np
 
 from host_tools.arguments import number
+from host_tools.canbus.blocks import open_log
 from host_tools.canbus.buses import (
     BUS_EXAMPLES,
     add_bus_arguments,
@@ -21,12 +23,13 @@ from host_tools.canbus.buses import (
     open_bus,
     stop_on_signals,
 )
-from host_tools.canbus.logs import LogReadError, read_log
+from host_tools.canbus.frames import LogReadError
+from host_tools.commands.inspect import reading_problem
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.device.observer import FAULT_SIGNALS
 from host_tools.durations import duration_arg
 from host_tools.error_config import load_error_config
-from host_tools.exceptions import CommandError, UsageError
+from host_tools.exceptions import CommandError
 from host_tools.stop_signals import on_stop_signals
 from host_tools.traffic.busload import BUDGET_FRACTION, DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
 from host_tools.traffic.inspect import format_report
@@ -38,6 +41,7 @@ HELP = "live view of a device: rates against the DBC, errors, bus load, state, g
 TERMINAL_REFRESH_S = 0.25      # 4 Hz on a terminal
 LINE_INTERVAL_S = 1.0          # one summary line per second otherwise
 REPLAY_BLOCK_S = 0.002         # a replay sleeps only when the next frame is due this much later
+REPLAY_MAX_WAIT_S = 0.5        # ... in waits of at most this (a frame due in a year: no overflow)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,8 +93,7 @@ def run(args) -> int:
     live_bus_wanted(args, args.replay, "--replay LOG")
     db = load_user_database(args.dbc)
     site = load_error_config(args.errors).site if args.errors else None
-    if args.replay is not None and not args.replay.is_file():
-        raise UsageError(f"{args.replay}: no such log file")
+    reader = open_log(args.replay) if args.replay is not None else None   # UsageError: one line
     bitrate, data_bitrate = bus_bitrates(args)
     monitor = LiveMonitor(db, bitrate=bitrate or DEFAULT_BITRATE, data_bitrate=data_bitrate or DEFAULT_DATA_BITRATE,
                           window_s=args.window, site=site)
@@ -107,7 +110,7 @@ def run(args) -> int:
         with stop_on_signals():          # from here on, Ctrl-C or SIGTERM ends with the report
             try:
                 if args.replay is not None:
-                    replayer = _Replay(args.replay, monitor, args.speed, replay_stop, replay_done)
+                    replayer = _Replay(reader, monitor, args.speed, replay_stop, replay_done)
                     replayer.start()
                 else:
                     bus = open_bus(args)
@@ -130,8 +133,10 @@ def run(args) -> int:
             close_bus(bus)
     for line in format_report(monitor.report(), source):
         print(line)
+    if replayer is not None and replayer.error is not None:
+        raise replayer.error
     if stopped:
-        raise CommandError(f"{args.replay}: the log is damaged, figures above cover the frames before it: {stopped}")
+        raise CommandError(f"{args.replay}: the log is damaged, figures above cover the frames read: {stopped}")
     if monitor.error is not None:
         raise CommandError(f"the bus failed while monitoring: {monitor.error}")
     return 130 if ended == "interrupted" else 0
@@ -150,31 +155,54 @@ def _end_on_signals(interrupted: threading.Event, wake: threading.Event):
 
 
 class _Replay(threading.Thread):
-    """Feed a log to the monitor at ``speed`` times its own pace (None: as fast as it reads)."""
+    """Feed a log's blocks (``reader``, from ``open_log``) to the monitor at ``speed`` times the
+    log's own pace (None: as fast as it reads): each frame when it is due on the log's clock
+    from the first frame, those due within REPLAY_BLOCK_S of now together. ``failure``: what
+    stopped the log or was skipped in it (``reading_problem``; None when the replay was
+    stopped first), ``error``: the exception that ended reading otherwise."""
 
-    def __init__(self, path: Path, monitor: LiveMonitor, speed: float | None, stop: threading.Event,
+    def __init__(self, reader, monitor: LiveMonitor, speed: float | None, stop: threading.Event,
                  done: threading.Event):
         super().__init__(name="rins-monitor-replay", daemon=True)
-        self.path, self.monitor, self.speed, self.stop, self.done = path, monitor, speed, stop, done
+        self.reader, self.monitor, self.speed, self.stop, self.done = reader, monitor, speed, stop, done
         self.failure: str | None = None
+        self.error: Exception | None = None
+        self._wall0 = self._log0 = None
 
     def run(self) -> None:
         try:
-            wall0 = log0 = None
-            for msg in read_log(self.path):
-                if self.stop.is_set():
+            for block in self.reader:
+                if self.stop.is_set() or not self._feed(block):
                     return
-                if self.speed is not None:
-                    if wall0 is None:
-                        wall0, log0 = time.monotonic(), msg.timestamp
-                    ahead = wall0 + (msg.timestamp - log0) / self.speed - time.monotonic()
-                    if ahead > REPLAY_BLOCK_S and self.stop.wait(ahead):
-                        return
-                self.monitor(msg)
+            self.failure = reading_problem(self.reader, None)
         except LogReadError as exc:
-            self.failure = str(exc)
+            self.failure = reading_problem(self.reader, str(exc))
+        except Exception as exc:     # raised again by the main thread (a thread's own would be lost)
+            self.error = exc
         finally:
             self.done.set()
+
+    def _feed(self, block) -> bool:
+        """Hand ``block`` to the monitor, paced; False when stopped meanwhile."""
+        if self.speed is None or not len(block):
+            self.monitor.add_block(block)
+            return True
+        if self._wall0 is None:
+            self._wall0, self._log0 = time.monotonic(), float(block.timestamp_s[0])
+        with np.errstate(over="ignore", invalid="ignore"):   # a tiny speed: due at infinity
+            due = self._wall0 + (block.timestamp_s - self._log0) / self.speed   # monotonic s
+        start = 0
+        while start < len(block):
+            while (ahead := due[start] - time.monotonic()) > REPLAY_BLOCK_S:   # NaN: due now
+                if self.stop.wait(min(ahead, REPLAY_MAX_WAIT_S)):
+                    return False
+            later = np.flatnonzero(due[start + 1:] - time.monotonic() > REPLAY_BLOCK_S)
+            end = start + 1 + int(later[0]) if later.size else len(block)
+            self.monitor.add_block(block.take(slice(start, end)))
+            start = end
+            if self.stop.is_set():
+                return False
+        return True
 
 
 def _wait_interval(interval: float, end: float | None, done: threading.Event) -> bool:

@@ -1,6 +1,7 @@
 """What ``rins-host monitor`` shows: a live picture of one device's CAN stream, per interval.
 
-``LiveMonitor`` is a python-can listener (fed live from a bus or by a replayed log).
+``LiveMonitor`` is a python-can listener (fed live from a bus), or takes a replayed log's
+blocks of arrays (``add_block``), with the same figures.
 It keeps inspect's cumulative figures (``TrafficStats``: the final report is exactly
 ``rins-host inspect``'s) and, on each ``snapshot()``, turns their change since the last
 snapshot into the figures of the interval:
@@ -32,6 +33,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from host_tools.canbus.frames import ERROR, EXTENDED, REMOTE, FrameBlock
 from host_tools.contract.e2e import batch_crc_ok
 from host_tools.contract.layouts import database_layouts
 from host_tools.device.observer import CLASSIC_COUNTER_MODULUS, FAULT_SIGNALS
@@ -169,6 +171,24 @@ class LiveMonitor(can.Listener):
                 self._latest[msg.arbitration_id] = bytes(msg.data)
 
     __call__ = on_message_received
+
+    def add_block(self, block: FrameBlock) -> None:
+        """Frames read from a log as arrays (``host_tools.canbus.blocks.open_log``), taken
+        exactly as if fed one by one: inspect's figures by ``TrafficStats.add_block`` (the same
+        chunks), and of each IMU message the newest frames the window keeps, of GimbalStatus
+        and Identity the newest one, as bytes (a frame longer than ``MAX_DATA_BYTES`` keeps its
+        first ones: the wrong length all the same)."""
+        ids = block.arbitration_id
+        data = (block.flags & (ERROR | REMOTE | EXTENDED)) == 0
+        with self._lock:
+            self.stats.add_block(block)
+            for frame_id, frames in self._imu_frames.items():
+                rows = np.flatnonzero(data & (ids == frame_id))[-frames.maxlen:]
+                frames.extend(block.data(i) for i in rows.tolist())
+            for frame_id in self._latest_ids:
+                rows = np.flatnonzero(data & (ids == frame_id))
+                if rows.size:
+                    self._latest[frame_id] = block.data(int(rows[-1]))
 
     def on_error(self, exc: Exception) -> None:
         """The bus failed while receiving: remember it (the monitor ends with it)."""

@@ -4,6 +4,9 @@ import threading
 import time
 
 import can
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
@@ -108,3 +111,63 @@ def test_ctrl_c_in_the_middle_of_a_snapshot_keeps_the_report_whole(emulator, mon
     # ImuClassicGimbal frames than ImuClassicX
     imu = [int(row["frames"]) for row in rows if row["message"].startswith("ImuClassic")]
     assert len(imu) == 4 and max(imu) - min(imu) <= 2, table
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_blocks_show_exactly_what_the_frames_fed_one_by_one_show(data):
+    """add_block (a replayed log's arrays) against the can.Message path on a random stream: IMU
+    frames (more than the window keeps, a window of all it keeps) lost, corrupt, cut short, long; status, GimbalStatus,
+    Identity; the same IDs as extended, error and remote frames; snapshots where the blocks are
+    cut: every summary line and the report identical."""
+    from host_tools.canbus.frames import FrameBlock
+    from host_tools.commands.monitor import summary_line
+    from host_tools.traffic.inspect import format_report
+    from tests.helpers.synth_frames import encoded_frame, imu_stream
+
+    db = load_database()
+    fmt = data.draw(st.sampled_from(["classic", "fd"]))
+    n = data.draw(st.integers(20, 4500))
+    frames = list(imu_stream(n, fmt, sync_every=20, first=data.draw(st.sampled_from([0, 4000]))))
+    for k in range(n // 40):
+        t = 0.2 * k + 0.003
+        frames.append(encoded_frame("DeviceStatus", {"State": "IDLE", "Phase": "HOLD", "Motion": "NONE"}, k % 16, t))
+        frames.append(encoded_frame("GimbalStatus", {"OuterRate": k % 7}, k % 16, t + 0.001))
+        frames.append(encoded_frame("Identity", {"FwVersionMinor": k % 5}, k % 16, t + 0.002))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    stream = []
+    for msg in sorted(frames, key=lambda m: m.timestamp):
+        r = rng.random()
+        if r < 0.03:
+            continue
+        if r < 0.05:
+            msg.data[rng.integers(len(msg.data))] ^= 1 << int(rng.integers(8))
+        elif r < 0.06:
+            msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id, is_fd=msg.is_fd,
+                              is_extended_id=False,
+                              data=bytes(msg.data[:-1]) if rng.random() < 0.5 else bytes(msg.data) + b"\0")
+        elif r < 0.07:
+            stream.append(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                      data=bytes(msg.data), is_extended_id=True, is_fd=msg.is_fd))
+        elif r < 0.08:
+            stream.append(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                      is_extended_id=False, is_error_frame=True, data=bytes(msg.data[:8])))
+        elif r < 0.09:
+            stream.append(can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                      is_extended_id=False, is_remote_frame=True, dlc=8))
+        stream.append(msg)
+    last = stream[-1]   # the newest frame of an ID as an extended, error or remote frame, shown by none
+    kind = data.draw(st.sampled_from(["none", "is_extended_id", "is_error_frame", "is_remote_frame"]))
+    if kind != "none":
+        frame_id = db.get_message_by_name(data.draw(st.sampled_from(["GimbalStatus", "Identity"]))).frame_id
+        stream.append(can.Message(timestamp=last.timestamp, arbitration_id=frame_id, data=bytes(8),
+                                  **({"is_extended_id": False} | {kind: True})))
+    one_by_one = LiveMonitor(db, bitrate=1e6, data_bitrate=2e6, window_s=data.draw(st.sampled_from([0.5, 5.0, 20.0])))
+    blocks = LiveMonitor(db, bitrate=1e6, data_bitrate=2e6, window_s=one_by_one.window_s)
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=5)))
+    for start, stop in zip([0, *cuts], [*cuts, len(stream)]):
+        for msg in stream[start:stop]:
+            one_by_one(msg)
+        blocks.add_block(FrameBlock.from_messages(stream[start:stop]))
+        assert summary_line(one_by_one.snapshot(), 0.0) == summary_line(blocks.snapshot(), 0.0)
+    assert format_report(one_by_one.report(), "log") == format_report(blocks.report(), "log")

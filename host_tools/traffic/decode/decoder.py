@@ -5,9 +5,9 @@ Streaming, so memory does not grow with the log: frames come as arrays, block by
 (``host_tools.canbus.blocks.open_log``: numpy readers for .blf and .log, python-can's
 reader for the other formats), are processed in chunks of ``CHUNK_FRAMES``, grouped by
 ID, checked and decoded with numpy (``host_tools.contract.e2e``,
-``host_tools.contract.layouts``), and every output column is appended to a spool file
-on disk (``output``); the output is assembled from the spool files at the end, block by
-block. Counter unwrapping is ``counters``, the IMU reassembly and gap table ``imu``.
+``host_tools.contract.layouts``), and every output column is appended to the spool
+(``output``: held in memory up to a budget, spilled to disk past it); the output is
+written from the spool at the end. Counter unwrapping is ``counters``, the IMU reassembly and gap table ``imu``.
 
 Integrity rule per message (the DBC's E2E rule; the counter rule is
 ``host_tools.contract.e2e.CounterCheck``, the one ``inspect`` uses too): a frame of a
@@ -59,6 +59,7 @@ from host_tools.traffic.decode.imu import IMU_FORMATS, IMU_MESSAGES, ImuAssemble
 from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, write_npz
 
 CHUNK_FRAMES = 200_000
+FIRST_CHUNK_FRAMES = 16_384   # the first chunk of a log at least; each next one twice that, up to CHUNK_FRAMES
 EXTENDED_KEY = 1 << 31        # grouping key flag of 29-bit IDs (never one of the DBC's 11-bit IDs)
 FEW_KEYS = 16                 # IDs in a chunk found one pass each (more: one stable sort)
 
@@ -176,6 +177,7 @@ class LogDecoder:
         self._last_sync: tuple[int, int] | None = None   # (frame index, SampleCounter) of the last intact ImuSync
         self._pending: list[tuple[FrameBlock, np.ndarray]] = []
         self._in_chunk = 0
+        self._chunk_at_least = FIRST_CHUNK_FRAMES
 
     # -- per chunk ------------------------------------------------------------
     def consume(self, blocks: Iterable[FrameBlock]) -> None:
@@ -203,7 +205,12 @@ class LogDecoder:
             self._flush()
 
     def _feed(self, block: FrameBlock, index: np.ndarray) -> None:
-        """Gather frames into chunks of ``CHUNK_FRAMES``, processing each full one."""
+        """Gather frames into chunks of at most ``CHUNK_FRAMES``, processing each full one,
+        and at the end of a block the frames gathered once they are at least the chunk size
+        of the moment (``FIRST_CHUNK_FRAMES``, doubled at each chunk up to ``CHUNK_FRAMES``):
+        the reader's blocks are processed as they come (no copy joining pieces of two), and
+        the first ones without waiting for a whole chunk. (How the frames are cut into
+        chunks does not change the output.)"""
         while len(block):
             room = CHUNK_FRAMES - self._in_chunk
             self._pending.append((block.take(slice(0, room)), index[:room]))
@@ -211,9 +218,12 @@ class LogDecoder:
             block, index = block.take(slice(room, None)), index[room:]
             if self._in_chunk >= CHUNK_FRAMES:
                 self._flush()
+        if self._in_chunk >= self._chunk_at_least:
+            self._flush()
 
     def _flush(self) -> None:
         if self._pending:
+            self._chunk_at_least = min(2 * self._chunk_at_least, CHUNK_FRAMES)
             pending, self._pending, self._in_chunk = self._pending, [], 0
             self._process(*_joined(pending))
 
@@ -295,7 +305,7 @@ class LogDecoder:
         counts.length_errors += int(np.count_nonzero(~right_length))
         state = self.state[layout.name]
         if times.size:
-            self.summary.backward_steps += int(np.count_nonzero(np.diff(times, prepend=state.last_time_s) < 0))
+            self.summary.backward_steps += int(times[0] < state.last_time_s) + int(np.count_nonzero(times[1:] < times[:-1]))
             state.last_time_s = float(times[-1])
         index, times, payload = _rows_of(right_length, index, times, payload)
         payloads = (np.ascontiguousarray(payload[:, : layout.length]) if payload.shape[1] >= layout.length
@@ -304,13 +314,13 @@ class LogDecoder:
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
         payloads, index, times = _rows_of(crc_good, payloads, index, times)
+        table = layout.decode(payloads)
         in_range = rows_within_tables(layout, payloads, self.allowed[layout.name])
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
-            payloads, index, times = payloads[in_range], index[in_range], times[in_range]
-        counter_signal = layout.signal("Counter")
-        counter = counter_signal.decode(payloads)
-        modulus = 1 << counter_signal.length
+            table, index, times = {k: v[in_range] for k, v in table.items()}, index[in_range], times[in_range]
+        counter = table["Counter"]
+        modulus = 1 << layout.signal("Counter").length
         check = check_counters(counter, modulus, previous=state.last_counter)
         repeated = check.repeated
         if counter.size:
@@ -319,8 +329,8 @@ class LogDecoder:
         counts.repeated += int(np.count_nonzero(repeated))
         keep = ~repeated
         counts.kept += int(np.count_nonzero(keep))
-        payloads, times, index = _rows_of(keep, payloads, times, index)
-        table = layout.decode(payloads)
+        *columns, times, index = _rows_of(keep, *table.values(), times, index)
+        table = dict(zip(table, columns))
         table["time_s"] = times
         table["_index"] = index
         return table, bad_index
@@ -352,23 +362,23 @@ class LogDecoder:
             table, bad = self._with_carry(name, good.get(name), bad_crc_index.get(name))
             if table is None:
                 continue
-            previous_sync = np.searchsorted(known_index, table["_index"]) - 1
-            has_next = previous_sync + 1 < known_index.size
+            # the frames (in index order) between each two known syncs: previous_sync is the latest before
+            # each frame (-1: none), has_next whether one follows; the bounds are those syncs' counters
+            between = np.diff(np.searchsorted(table["_index"], known_index), prepend=0, append=table["_index"].size)
+            previous_sync = np.repeat(np.arange(-1, known_index.size), between)
+            has_next = np.repeat(np.arange(known_index.size + 1) < known_index.size, between)
+            bounds = (np.repeat(np.concatenate([[NO_SYNC], known_counter]), between),
+                      np.repeat(np.concatenate([known_counter, [NO_SYNC]]), between), previous_sync)
             if not final and table["_index"].size <= CHUNK_FRAMES:
                 # frames after the last ImuSync wait for the next one, which bounds them from above
-                n = int(np.count_nonzero(has_next))
+                n = table["_index"].size - int(between[-1])
                 if n < table["_index"].size:
                     last = table["_index"][n - 1] if n else -1
                     self.carry[name] = ({k: v[n:] for k, v in table.items()}, bad[bad > last])
                     table, bad = {k: v[:n] for k, v in table.items()}, bad[bad <= last]
-                    previous_sync, has_next = previous_sync[:n], has_next[:n]
+                    has_next, bounds = has_next[:n], tuple(b[:n] for b in bounds)
             if table["_index"].size == 0:
                 continue
-            size = max(known_counter.size, 1)
-            padded = known_counter if known_counter.size else np.zeros(1, np.int64)
-            bounds = (np.where(previous_sync >= 0, padded[np.clip(previous_sync, 0, size - 1)], NO_SYNC),
-                      np.where(has_next, padded[np.clip(previous_sync + 1, 0, size - 1)], NO_SYNC),
-                      previous_sync)
             if not known_counter.size:
                 self._warn_once("no ImuSync before the IMU frames: the sample counter is unwrapped by "
                                 "continuity only")
@@ -396,18 +406,19 @@ class LogDecoder:
         good frames too, which then show as a gap). Placing again without the dropped
         frames keeps the continuity right.
         """
-        low = table["Counter"].astype(np.int64)
+        low = table["Counter"].astype(np.int64, copy=False)
         previous, following, _ = bounds
-        between_close_syncs = ((previous != NO_SYNC) & has_next &
-                               (following - previous + 2 * SYNC_WINDOW_SAMPLES < self.imu.counter_modulus))
-        keep = not_stale(low, self.imu.counter_modulus, state.last_low) | between_close_syncs
+        keep = not_stale(low, self.imu.counter_modulus, state.last_low)
+        if not keep.all():
+            keep |= ((previous != NO_SYNC) & has_next &   # between close syncs
+                     (following - previous + 2 * SYNC_WINDOW_SAMPLES < self.imu.counter_modulus))
         floor = -1 if state.last_full is None else state.last_full
         for _ in range(8):
             kept_low, *kept_bounds = _rows_of(keep, low, *bounds)
             full = full_counters(kept_low, self.imu.counter_modulus, state.last_full, *kept_bounds)
-            newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
-            if newer.all():
+            if not full.size or (full[0] > floor and (full[1:] > full[:-1]).all()):   # each newer than all before
                 break
+            newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
             keep[np.flatnonzero(keep)[~newer]] = False
         else:  # still not increasing after 8 passes: keep the increasing ones
             keep[np.flatnonzero(keep)[~newer]] = False
@@ -498,12 +509,7 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
             return decode_log(log_path, out_path, db, keep_imu_messages, follow, python_can, own)
     reader = open_log(log_path, follow=follow, python_can=python_can)
     db = _compiled(db)
-    try:
-        spool_dir = tempfile.TemporaryDirectory(dir=out_path.parent, prefix=f".{out_path.name}.")
-    except OSError as exc:
-        raise CommandError(f"{out_path.parent}: cannot write there: {exc.strerror or exc}") from None
-    with spool_dir as tmp:
-        spool = Spool(Path(tmp))
+    with Spool(out_path.parent, prefix=f".{out_path.name}.") as spool:
         for key, (dtype, tail) in imu_columns().items():
             spool.ensure(key, dtype, tail)
         decoder = LogDecoder(db, str(log_path), spool, keep_imu_messages)

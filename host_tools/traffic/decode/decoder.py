@@ -164,7 +164,10 @@ class LogDecoder:
         self.state = {m.name: _MessageState() for m in db.messages}
         self.imu: ImuAssembler | None = None
         self.latest_sync: int | None = None
-        self.carry: dict[str, tuple[dict[str, np.ndarray], np.ndarray]] = {}
+        # IMU frames after the last ImuSync, held back for the next one: (payloads, frame indices, times)
+        # of the intact ones (decoded in front of the next chunk's), and the CRC-failed frame indices
+        self.carry: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.carry_bad: dict[str, np.ndarray] = {}
         self.frame_index = 0
         self.allowed = {m.name: m.allowed() for m in db.messages}
         self.messages = list(db.messages)
@@ -275,7 +278,7 @@ class LogDecoder:
         self.runs.append((self.run_start_row, self.imu))
         self.run_start_row = self.spool.columns["imu_sample_counter"][2]
         self.state = {m.name: _MessageState() for m in self.messages}
-        self.imu, self.latest_sync, self.carry = None, None, {}
+        self.imu, self.latest_sync, self.carry, self.carry_bad = None, None, {}, {}
 
     def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
@@ -285,23 +288,27 @@ class LogDecoder:
             keys[extended] |= EXTENDED_KEY
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
+        carried: dict[str, int] = {}    # rows in front of a message's table that an earlier chunk held back
         for key, rows in _rows_by_key(keys):
             layout = self.layouts.get(key)
             if layout is None:
                 frame_id = key & 0x1FFFFFFF
                 self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + len(rows)
                 continue
-            good[layout.name], bad_crc_index[layout.name] = self._check_and_decode(
+            good[layout.name], bad_crc_index[layout.name], carried[layout.name] = self._check_and_decode(
                 layout, index[rows], block.timestamp_s[rows], block.length[rows], np.take(block.payload, rows, axis=0))
         self._imu(good, bad_crc_index)
         for name, table in good.items():
             if self.keep_imu_messages or name not in IMU_MESSAGES:
-                self.spool.append(f"msg.{name}.time_s", table["time_s"])
+                rows = slice(carried[name], None)
+                self.spool.append(f"msg.{name}.time_s", table["time_s"][rows])
                 for signal in self.by_name[name].signals:
-                    self.spool.append(f"msg.{name}.{signal.name}", table[signal.name])
+                    self.spool.append(f"msg.{name}.{signal.name}", table[signal.name][rows])
 
     def _check_and_decode(self, layout: MessageLayout, index: np.ndarray, times: np.ndarray, lengths: np.ndarray,
                           payload: np.ndarray):
+        """The E2E checks of one message's frames of a chunk; the table of the frames kept, behind
+        those an earlier chunk held back (``carry``), their number, and the CRC-failed frame indices."""
         counts = self.summary.integrity[layout.name]
         counts.frames += len(index)
         right_length = lengths == layout.length
@@ -317,12 +324,11 @@ class LogDecoder:
         counts.crc_errors += int(np.count_nonzero(~crc_good))
         bad_index = index[~crc_good]
         payloads, index, times = _rows_of(crc_good, payloads, index, times)
-        table = layout.decode(payloads)
         in_range = rows_within_tables(layout, payloads, self.allowed[layout.name])
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
-            table, index, times = {k: v[in_range] for k, v in table.items()}, index[in_range], times[in_range]
-        counter = table["Counter"]
+            payloads, index, times = payloads[in_range], index[in_range], times[in_range]
+        counter = layout.signal("Counter").decode(payloads)
         modulus = 1 << layout.signal("Counter").length
         check = check_counters(counter, modulus, previous=state.last_counter)
         repeated = check.repeated
@@ -332,11 +338,11 @@ class LogDecoder:
         counts.repeated += int(np.count_nonzero(repeated))
         keep = ~repeated
         counts.kept += int(np.count_nonzero(keep))
-        *columns, times, index = _rows_of(keep, *table.values(), times, index)
-        table = dict(zip(table, columns))
-        table["time_s"] = times
-        table["_index"] = index
-        return table, bad_index
+        payloads, times, index = _rows_of(keep, payloads, times, index)
+        held = self.carry.pop(layout.name, None)
+        if held is not None:
+            payloads, index, times = (np.concatenate(pair) for pair in zip(held, (payloads, index, times)))
+        return _decoded(layout, payloads, index, times), bad_index, 0 if held is None else len(held[1])
 
     def _imu(self, good: dict[str, dict[str, np.ndarray]], bad_crc_index: dict[str, np.ndarray],
              final: bool = False) -> None:
@@ -362,7 +368,12 @@ class LogDecoder:
         known_index = np.concatenate([[-1] if earlier else [], sync_index]).astype(np.int64)
         known_counter = np.concatenate([[self.latest_sync] if earlier else [], sync_counter]).astype(np.int64)
         for name in self.imu.names:
-            table, bad = self._with_carry(name, good.get(name), bad_crc_index.get(name))
+            table = good.get(name)
+            held = self.carry.pop(name, None)   # (left only when this chunk has no frame of the message)
+            if table is None and held is not None:
+                table = _decoded(self.by_name[name], *held)
+            bad = np.concatenate([self.carry_bad.pop(name, np.empty(0, np.int64)),
+                                  bad_crc_index.get(name, np.empty(0, np.int64))])
             if table is None:
                 continue
             # the frames (in index order) between each two known syncs: previous_sync is the latest before
@@ -377,7 +388,8 @@ class LogDecoder:
                 n = table["_index"].size - int(between[-1])
                 if n < table["_index"].size:
                     last = table["_index"][n - 1] if n else -1
-                    self.carry[name] = ({k: v[n:] for k, v in table.items()}, bad[bad > last])
+                    self.carry[name] = (table["_payload"][n:], table["_index"][n:], table["time_s"][n:])
+                    self.carry_bad[name] = bad[bad > last]
                     table, bad = {k: v[:n] for k, v in table.items()}, bad[bad <= last]
                     has_next, bounds = has_next[:n], tuple(b[:n] for b in bounds)
             if table["_index"].size == 0:
@@ -395,7 +407,7 @@ class LogDecoder:
                 self.imu.crc.append(previous[previous >= 0] + 1)
             if full.size:
                 state.last_full, state.last_low = int(full[-1]), int(table["Counter"][-1])
-            self.imu.add(name, full, {k: v for k, v in table.items() if k != "_index"})
+            self.imu.add(name, full, {k: v for k, v in table.items() if not k.startswith("_")})
         self._advance_sync(sync_counter)
         self._emit(self.imu.take(final=final))
 
@@ -442,16 +454,6 @@ class LogDecoder:
             self.summary.warnings.append(f"both IMU formats in the log: the IMU table is {fmt}, "
                                          f"{other} frames are decoded per message only")
         return True
-
-    def _with_carry(self, name: str, table: dict[str, np.ndarray] | None, bad: np.ndarray | None):
-        """This chunk's good frames (and CRC-failed frame indices) behind those carried over."""
-        bad = np.empty(0, np.int64) if bad is None else bad
-        carried, carried_bad = self.carry.pop(name, (None, np.empty(0, np.int64)))
-        if carried is not None and table is not None:
-            table = {k: np.concatenate([carried[k], table[k]]) for k in table}
-        elif carried is not None:
-            table = carried
-        return table, np.concatenate([carried_bad, bad])
 
     def _advance_sync(self, sync_counter: np.ndarray) -> None:
         if sync_counter.size:
@@ -579,6 +581,14 @@ def _rows_by_key(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
     ends = np.append(first[1:], len(keys))
     return [(int(ordered[first[k]]), order[first[k]: ends[k]])
             for k in np.argsort(order[first], kind="stable").tolist()]
+
+
+def _decoded(layout: MessageLayout, payloads: np.ndarray, index: np.ndarray, times: np.ndarray):
+    """{signal: values} of one message's intact frames, with their ``time_s``, frame ``_index``
+    and ``_payload``."""
+    table = layout.decode(payloads)
+    table["time_s"], table["_index"], table["_payload"] = times, index, payloads
+    return table
 
 
 def _rows_of(mask: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:

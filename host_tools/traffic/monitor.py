@@ -183,12 +183,11 @@ class LiveMonitor(can.Listener):
         with self._lock:
             self.stats.add_block(block)
             for frame_id, frames in self._imu_frames.items():
-                rows = np.flatnonzero(data & (ids == frame_id))[-frames.maxlen:]
-                frames.extend(block.data(i) for i in rows.tolist())
+                frames.extend(_frame_bytes(block, np.flatnonzero(data & (ids == frame_id))[-frames.maxlen:]))
             for frame_id in self._latest_ids:
-                rows = np.flatnonzero(data & (ids == frame_id))
-                if rows.size:
-                    self._latest[frame_id] = block.data(int(rows[-1]))
+                newest = _frame_bytes(block, np.flatnonzero(data & (ids == frame_id))[-1:])
+                if newest:
+                    self._latest[frame_id] = newest[0]
 
     def on_error(self, exc: Exception) -> None:
         """The bus failed while receiving: remember it (the monitor ends with it)."""
@@ -326,6 +325,13 @@ class LiveMonitor(can.Listener):
         window = ImuWindow(window.samples, window.span_s, window.gyro_residual_deg_h,
                            window.accel_residual_ug, bool(sat))
         return window, (float(outer[-1]), float(inner[-1]))
+
+
+def _frame_bytes(block: FrameBlock, rows: np.ndarray) -> list[bytes]:
+    """``block.data(i)`` of each frame ``i`` in ``rows``, by slicing one ``bytes`` of their rows."""
+    width = block.payload.shape[1]
+    flat = block.payload_rows(rows, width).tobytes()
+    return [flat[k * width: k * width + n] for k, n in enumerate(np.minimum(block.length[rows], width).tolist())]
 
 
 def _sample_order(counter: np.ndarray, modulus: int) -> np.ndarray:

@@ -36,9 +36,8 @@ CLASSIC_COUNTER_MODULUS = 1 << 12  # ImuClassic* Counter: low 12 bits of the sam
 #: A full sample counter this far behind the latest one: the device started counting again
 #: (a reboot, or a log appended to itself), not an old sample arriving late.
 REBOOT_DROP_SAMPLES = 128
-#: A run of clock counters shorter than this goes to the clock frame by frame: a numpy pass
-#: costs more than a few frames one by one.
-SHORT_RUN = 8
+STEADY_WINDOW = 1024   # frames one numpy pass of DeviceClock.on_counters looks at ...
+ONE_BY_ONE = 16        # ... and frames it takes one by one from one the pass cannot vouch for
 
 
 class DeviceClock:
@@ -79,46 +78,6 @@ class DeviceClock:
             self.sample_counter, self._first = None, None     # device time starts again
         self._set(counter, wall_s)
 
-    def on_full_counters(self, counters: np.ndarray, wall_s: np.ndarray, rate_hz: np.ndarray) -> None:
-        """``on_full_counter`` for each frame of a run of them in order, in a few numpy passes.
-
-        Between reboots the clock's counter is the running maximum of the counters (an older
-        one is ignored), and the latest frame that reached that maximum (ties included) gives
-        the last sample; the first frame that drops REBOOT_DROP_SAMPLES below the running
-        maximum is a reboot, taken one by one, and the next pass starts at it.
-
-        Parameters
-        ----------
-        counters : numpy.ndarray
-            ImuSync.SampleCounter or ImuFd.Counter of each frame.
-        wall_s : numpy.ndarray
-            The frames' timestamps, s.
-        rate_hz : numpy.ndarray
-            ImuSync.ImuRate of each frame, Hz; 0 where the frame gives none (ImuFd).
-        """
-        counts = np.asarray(counters, np.int64)
-        walls = np.asarray(wall_s, np.float64)
-        rates = np.flatnonzero(np.asarray(rate_hz))
-        if rates.size:                      # the rate of a run is its last one (it moves no counter)
-            self.rate_hz = float(np.asarray(rate_hz)[rates[-1]])
-        start = 0
-        while start < counts.size:
-            if self.sample_counter is None:  # a first sample (or the first after a reboot) always sets
-                self._set(int(counts[start]), float(walls[start]))
-                start += 1
-                continue
-            run = counts[start:]
-            before = np.maximum.accumulate(np.concatenate(([self.sample_counter], run[:-1])))
-            drop = np.flatnonzero(run + REBOOT_DROP_SAMPLES < before)
-            end = int(drop[0]) if drop.size else run.size
-            sets = np.flatnonzero(run[:end] >= before[:end])
-            if sets.size:
-                last = start + int(sets[-1])
-                self._set(int(counts[last]), float(walls[last]))
-            if end < run.size:
-                self.on_full_counter(int(run[end]), float(walls[start + end]))
-            start += end + 1
-
     def on_classic_counter(self, low_bits: int, wall_s: float) -> None:
         """Take a 12-bit classic counter (ImuClassicGimbal.Counter), unwrapped against the
         latest full counter: the nearer of ahead and behind; ignored before any full counter.
@@ -137,26 +96,62 @@ class DeviceClock:
             step -= CLASSIC_COUNTER_MODULUS   # nearer behind than ahead: an older sample
         self._set(self.sample_counter + step, wall_s)
 
-    def on_classic_counters(self, low_bits: np.ndarray, wall_s: np.ndarray) -> None:
-        """``on_classic_counter`` for each frame of a run of them in order, in a few numpy passes.
+    def on_counters(self, full: np.ndarray, counters: np.ndarray, wall_s: np.ndarray, rate_hz: np.ndarray) -> None:
+        """``on_full_counter`` (where ``full``) or ``on_classic_counter`` for each frame in order,
+        in numpy passes over up to STEADY_WINDOW frames (``_steady``); a frame a pass cannot
+        vouch for, and the ONE_BY_ONE after it, go frame by frame.
 
-        While no frame steps back, each one's step from the frame before is its step from the
-        counter the one before set (that counter has the one before's low bits), so the
-        counters are the running sum of the steps; a frame that steps back (an older sample)
-        is ignored, as ``on_classic_counter`` ignores it, and the next pass starts after it.
+        Parameters
+        ----------
+        full : numpy.ndarray
+            Bool, per frame: a full counter (ImuSync, ImuFd), else a classic one (ImuClassicGimbal).
+        counters : numpy.ndarray
+            The frames' counters (full, or the 12 low bits).
+        wall_s : numpy.ndarray
+            The frames' timestamps, s.
+        rate_hz : numpy.ndarray
+            ImuSync.ImuRate, Hz; 0 where the frame gives none.
         """
-        low = np.asarray(low_bits, np.int64)
+        full = np.asarray(full, bool)
+        counts = np.asarray(counters, np.int64)
         walls = np.asarray(wall_s, np.float64)
-        start = 0
-        while start < low.size and self.sample_counter is not None:
-            steps = np.mod(low[start:] - np.concatenate(([self.sample_counter], low[start:-1])),
-                           CLASSIC_COUNTER_MODULUS)
-            steps[steps > CLASSIC_COUNTER_MODULUS // 2] -= CLASSIC_COUNTER_MODULUS
-            back = np.flatnonzero(steps < 0)
-            end = int(back[0]) if back.size else steps.size
-            if end:
-                self._set(self.sample_counter + int(steps[:end].sum()), float(walls[start + end - 1]))
-            start += end + 1
+        rates = np.asarray(rate_hz, np.int64)
+        start, n = 0, counts.size
+        while start < n:
+            stop = min(n, start + STEADY_WINDOW)
+            if self.sample_counter is not None:
+                start += self._steady(full[start:stop], counts[start:stop], walls[start:stop], rates[start:stop])
+            if start < stop:
+                for k in range(start, min(n, start + ONE_BY_ONE)):
+                    if full[k]:
+                        self.on_full_counter(int(counts[k]), float(walls[k]), int(rates[k]) or None)
+                    else:
+                        self.on_classic_counter(int(counts[k]), float(walls[k]))
+                start = min(n, start + ONE_BY_ONE)
+
+    def _steady(self, full: np.ndarray, counts: np.ndarray, walls: np.ndarray, rates: np.ndarray) -> int:
+        """Take the frames up to the first one that would be ignored (an older sample) or is a
+        reboot; return how many were taken. Until then every frame sets the counter: a full
+        one to itself, a classic one to the counter before plus its step from the low bits of
+        the one before (which are the counter before's), so within the stretch after each full
+        counter the counters are it plus the running sum of the steps."""
+        modulus = CLASSIC_COUNTER_MODULUS
+        before_low = np.concatenate(([self.sample_counter % modulus], counts[:-1] % modulus))
+        steps = (counts - before_low) % modulus
+        steps[steps > modulus // 2] -= modulus          # nearer behind than ahead: an older sample
+        summed = np.cumsum(steps)                       # (a full counter's own step cancels out below)
+        last_full = np.maximum.accumulate(np.where(full, np.arange(counts.size), -1))
+        base = np.where(last_full >= 0, (counts - summed)[np.maximum(last_full, 0)], self.sample_counter)
+        value = base + summed
+        before = np.concatenate(([self.sample_counter], value[:-1]))
+        bad = np.flatnonzero(np.where(full, counts < before, steps < 0))
+        taken = int(bad[0]) if bad.size else counts.size
+        if taken:
+            given = np.flatnonzero(full[:taken] & (rates[:taken] != 0))
+            if given.size:
+                self.rate_hz = float(rates[given[-1]])
+            self._set(int(value[taken - 1]), float(walls[taken - 1]))
+        return taken
 
     def _set(self, counter: int, wall_s: float) -> None:
         if self.sample_counter is not None and counter < self.sample_counter:
@@ -428,8 +423,8 @@ class DeviceObserver:
         """The frames ``rows`` (increasing indices) of ``block``, each of an observed message
         and intact, taken in order as ``on_intact_message`` takes them one by one; their
         counters are decoded in one batch per message (``contract.layouts``), so no
-        ``can.Message`` is built, and a run of ImuClassicGimbal frames, or of ImuSync and ImuFd
-        frames, goes to the clock in one batch (``on_classic_counters``, ``on_full_counters``)."""
+        ``can.Message`` is built, and the clock counters between two DeviceStatus frames go to
+        the clock together (``DeviceClock.on_counters``)."""
         if not rows.size:
             return
         ids = block.arbitration_id[rows]
@@ -452,25 +447,15 @@ class DeviceObserver:
             if message.name == "ImuSync":
                 rate[mine] = layout.signal("ImuRate").decode(payloads)
         status = ids == self._status_id
-        classic = ids == self._classic_id
-        kind = np.where(status, 2, np.where(classic, 0, 1))   # runs: classic counters, full counters, statuses
+        full = ids != self._classic_id
         walls = block.timestamp_s[rows]
-        bounds = [0, *(np.flatnonzero(kind[1:] != kind[:-1]) + 1).tolist(), rows.size]
+        bounds = [0, *(np.flatnonzero(status[1:] != status[:-1]) + 1).tolist(), rows.size]
         for first, end in zip(bounds[:-1], bounds[1:]):
             if status[first]:
                 for k, wall_s in enumerate(walls[first:end].tolist(), start=first):
                     self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
-            elif end - first < SHORT_RUN:   # (classic logs: an ImuSync between runs of 20 gimbal frames)
-                for count, wall_s, rate_hz in zip(counter[first:end].tolist(), walls[first:end].tolist(),
-                                                  rate[first:end].tolist()):
-                    if classic[first]:
-                        self.clock.on_classic_counter(count, wall_s)
-                    else:
-                        self.clock.on_full_counter(count, wall_s, rate_hz or None)
-            elif classic[first]:   # a run of ImuClassicGimbal frames: one batch
-                self.clock.on_classic_counters(counter[first:end], walls[first:end])
-            else:   # a run of ImuSync and ImuFd frames: one batch
-                self.clock.on_full_counters(counter[first:end], walls[first:end], rate[first:end])
+            else:   # the clock counters between two DeviceStatus frames: numpy passes
+                self.clock.on_counters(full[first:end], counter[first:end], walls[first:end], rate[first:end])
 
     def _on_counter(self, name: str, counter: int, wall_s: float, rate_hz: int | None) -> None:
         if name == "ImuClassicGimbal":

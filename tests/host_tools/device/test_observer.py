@@ -84,66 +84,60 @@ def test_observer_places_status_at_the_latest_imu_sample_and_ignores_corrupt_fra
     assert obs.timeline.segments[0].start_s == 1039 / 200
 
 
-@settings(max_examples=200, deadline=None)
-@given(st.lists(st.one_of(st.tuples(st.just("full"), st.integers(0, 20_000)),
-                          st.tuples(st.just("classic"), st.one_of(st.just(1), st.integers(-5, 5),
-                                                                  st.sampled_from([2047, 2048, 2049]),
-                                                                  st.integers(0, 4095)))), max_size=80),
-       st.integers(0, 4095))
-def test_a_run_of_classic_counters_in_one_batch_moves_the_clock_as_one_by_one(events, low):
-    """on_classic_counters against on_classic_counter frame by frame: runs that step on,
-    stand still, step back (older samples) and jump, between full counters (reboots too)."""
-    one, batch = DeviceClock(), DeviceClock()
-    run = []
-
-    def end_run():
-        if run:
-            batch.on_classic_counters(np.array([c for c, _ in run]), np.array([t for _, t in run]))
-            run.clear()
-
-    for k, (kind, value) in enumerate(events):
-        wall_s = 0.01 * k
-        if kind == "full":
-            end_run()
-            one.on_full_counter(value, wall_s, 200)
-            batch.on_full_counter(value, wall_s, 200)
-            low = value % 4096
-        else:
-            low = (low + value) % 4096      # the step from the frame before
-            one.on_classic_counter(low, wall_s)
-            run.append((low, wall_s))
-    end_run()
-    assert vars(one) == vars(batch)
+_FULL_STEPS = st.one_of(st.just(1), st.integers(0, 3), st.integers(-3, 3), st.integers(-200, -100),
+                       st.sampled_from([-127, -128, -129]), st.integers(-20_000, 20_000))
+_CLASSIC_STEPS = st.one_of(st.just(1), st.integers(-5, 5), st.sampled_from([2047, 2048, 2049]), st.integers(0, 4095))
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.lists(st.lists(st.tuples(st.one_of(st.just(1), st.integers(-3, 3), st.integers(-200, -100),
-                                             st.sampled_from([-127, -128, -129]), st.integers(-20_000, 20_000)),
-                                   st.sampled_from([0, 0, 0, 100, 200])), max_size=40), max_size=6),
-       st.integers(0, 20_000))
-def test_a_run_of_full_counters_in_one_batch_moves_the_clock_as_one_by_one(runs, first):
-    """on_full_counters against on_full_counter frame by frame: runs (ImuSync with its rate, ImuFd
-    without) that step on, stand still, step back a little (older samples) or far (reboots, one
-    run or several), jump ahead; the first run also on a clock that has no counter yet."""
-    one, batch = DeviceClock(), DeviceClock()
-    counter, k = first, 0
-    for run in runs:
-        counters, walls, rates = [], [], []
-        for step, rate in run:
-            counter = max(0, counter + step)
-            wall_s = 0.005 * k
-            k += 1
-            one.on_full_counter(counter, wall_s, rate or None)
-            counters.append(counter), walls.append(wall_s), rates.append(rate)
-        batch.on_full_counters(np.array(counters, np.int64), np.array(walls), np.array(rates, np.int64))
-        assert vars(one) == vars(batch)
+@settings(max_examples=600, deadline=None)
+@given(st.lists(st.lists(st.one_of(st.tuples(st.just("full"), _FULL_STEPS, st.sampled_from([0, 100, 200])),
+                                   st.tuples(st.just("classic"), _CLASSIC_STEPS, st.just(0))), max_size=60),
+                max_size=5),
+       st.integers(0, 20_000), st.integers(0, 4095), st.sampled_from([1024, 3]), st.booleans())
+def test_counters_in_numpy_passes_move_the_clock_as_one_by_one(runs, full, low, window, started):
+    """on_counters against on_full_counter / on_classic_counter frame by frame, runs of both
+    kinds mixed: full counters (ImuSync with its rate, ImuFd without) that step on, stand
+    still, step back a little (older samples) or far (reboots), jump; classic ones that step
+    on, stand still, step back and jump; classic ones before any full counter (ignored); the
+    pass window full size and tiny (passes end mid-run); on a clock started or not."""
+    from host_tools.device import observer
+
+    saved = observer.STEADY_WINDOW
+    observer.STEADY_WINDOW = window
+    try:
+        one, batch = DeviceClock(), DeviceClock()
+        if started:
+            one.on_full_counter(full, 0.0, 200)
+            batch.on_full_counter(full, 0.0, 200)
+            low = full % 4096
+        k = 1
+        for run in runs:
+            kinds, counters, walls, rates = [], [], [], []
+            for kind, step, rate in run:
+                wall_s = 0.005 * k
+                k += 1
+                if kind == "full":
+                    full = max(0, full + step)
+                    low = full % 4096
+                    one.on_full_counter(full, wall_s, rate or None)
+                    counters.append(full)
+                else:
+                    low = (low + step) % 4096      # the step from the frame before
+                    one.on_classic_counter(low, wall_s)
+                    counters.append(low)
+                kinds.append(kind == "full"), walls.append(wall_s), rates.append(rate)
+            batch.on_counters(np.array(kinds, bool), np.array(counters, np.int64), np.array(walls),
+                              np.array(rates, np.int64))
+            assert vars(one) == vars(batch)
+    finally:
+        observer.STEADY_WINDOW = saved
 
 
 @settings(max_examples=60, deadline=None)
 @given(st.data())
 def test_blocks_move_the_clock_and_timeline_as_the_frames_one_by_one(data):
-    """DeviceObserver.on_intact_frames (runs of counters in batches, short runs frame by frame;
-    fed by inspect's TrafficStats in chunks of any size) against on_message per frame: classic
+    """DeviceObserver.on_intact_frames (the counters between statuses in numpy passes; fed by
+    inspect's TrafficStats in chunks of any size) against on_message per frame: classic
     and FD streams with ImuSync, DeviceStatus, corrupt frames, older samples, a reboot."""
     from host_tools.canbus.frames import FrameBlock
     from host_tools.traffic.inspect import TrafficStats

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import shutil
+import sys
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -62,8 +63,9 @@ class Spool:
 
     def append(self, key: str, values: np.ndarray) -> None:
         """Add rows to column ``key``. The array is held, not copied (unless it is a view of
-        a larger one, which would hold more than the budget counts): it is made read-only,
-        so that a later write to it fails instead of changing the output."""
+        a buffer more than twice its size, which it would keep alive), the buffer it keeps
+        alive counted in the budget: it is made read-only, so that a later write to it fails
+        instead of changing the output."""
         values = np.ascontiguousarray(values)
         dtype, tail, rows = self.columns.get(key, (values.dtype, values.shape[1:], 0))
         if values.dtype != dtype or values.shape[1:] != tail:
@@ -72,11 +74,13 @@ class Spool:
         self._held.setdefault(key, [])
         if not len(values):
             return
-        if _holds_more(values):
+        alive = _alive_bytes(values)
+        if alive > 2 * values.nbytes:
             values = values.copy()
+            alive = values.nbytes
         values.flags.writeable = False
         self._held[key].append(values)
-        self._held_bytes += values.nbytes
+        self._held_bytes += alive
         if self._held_bytes > self.memory_bytes:
             self._spill()
 
@@ -157,17 +161,17 @@ class Spool:
         self._held_bytes = 0
 
 
-def _holds_more(values: np.ndarray) -> bool:
-    """Whether ``values`` is a view keeping alive a larger buffer than its own bytes."""
+def _alive_bytes(values: np.ndarray) -> int:
+    """The bytes of the buffer ``values`` keeps alive: its own, or those of the one it views."""
     base = values.base
     while isinstance(base, np.ndarray) and base.base is not None:
         base = base.base
     if base is None:
-        return False
+        return values.nbytes
     try:
-        return memoryview(base).nbytes > values.nbytes
+        return memoryview(base).nbytes
     except TypeError:
-        return True
+        return sys.maxsize   # (a buffer of unknown size: copied)
 
 
 def _joined(pieces: list[np.ndarray]) -> np.ndarray:

@@ -106,3 +106,14 @@ def imu_stream(n_samples: int, fmt: str = "classic", rate_hz: int = 200, first: 
                 sync_counter, timestamp=t,
             )
             sync_counter = (sync_counter + 1) % (1 << sync.get_signal_by_name("Counter").length)
+
+
+def recorded(path, frames):
+    """``frames`` (can.Message) written to the log ``path`` by the host's LogRecorder
+    (python-can's writer for the suffix); returns ``path``."""
+    from host_tools.canbus.logs import LogRecorder
+
+    with LogRecorder(path) as rec:
+        for msg in frames:
+            rec.on_message_received(msg)
+    return path

@@ -18,7 +18,7 @@ from host_tools.canbus.logs import LogReadError, LogRecorder, read_log
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database
 from host_tools.contract.e2e import crc_ok
 from host_tools.exceptions import UsageError
-from tests.helpers.synth_frames import encoded_frame, imu_stream
+from tests.helpers.synth_frames import encoded_frame, imu_stream, recorded
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -154,16 +154,10 @@ def test_killed_recorder_leaves_a_readable_log_up_to_the_last_flush(tmp_path):
         assert written_1s_before <= len(values) <= progress[suffix][-1][1] + 10, suffix
 
 
-def _write(path, frames):
-    with LogRecorder(path) as rec:
-        for msg in frames:
-            rec.on_message_received(msg)
-
-
 def test_truncated_text_log_yields_whole_lines_then_reports(tmp_path):
     frames = _sample_frames()
     path = tmp_path / "cut.log"
-    _write(path, frames)
+    recorded(path, frames)
     text = path.read_bytes()
     path.write_bytes(text[: len(text) - 7])  # cut inside the last line
     got = []
@@ -178,7 +172,7 @@ def test_truncated_text_log_yields_whole_lines_then_reports(tmp_path):
 def test_corrupt_line_in_the_middle_stops_there(tmp_path):
     frames = _sample_frames()
     path = tmp_path / "corrupt.log"
-    _write(path, frames)
+    recorded(path, frames)
     lines = path.read_text().splitlines(keepends=True)
     lines[7] = "this is not a candump line at all\n"
     path.write_text("".join(lines))
@@ -218,7 +212,7 @@ def test_garbage_blf_is_reported_at_frame_0(tmp_path):
 def _candump_log(tmp_path):
     frames = _sample_frames()
     path = tmp_path / "host.log"
-    _write(path, frames)
+    recorded(path, frames)
     return path, frames
 
 

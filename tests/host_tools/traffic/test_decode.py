@@ -2,14 +2,13 @@
 
 import numpy as np
 
-from host_tools.canbus.logs import LogRecorder
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
 from host_tools.contract.e2e import crc_ok
 from host_tools.traffic.decode import decoder as decode_module
 from host_tools.traffic.decode.counters import NO_SYNC, full_counters, raise_to_bound
 from host_tools.traffic.decode.decoder import decode_log
-from tests.helpers.synth_frames import IMU_CLASSIC, encoded_frame, imu_payloads, imu_stream
+from tests.helpers.synth_frames import IMU_CLASSIC, encoded_frame, imu_payloads, imu_stream, recorded
 
 DB = load_database()
 RATE = 200
@@ -20,15 +19,8 @@ def _sample_of(msg):
     return int(round(msg.timestamp * RATE)) - 1
 
 
-def _write(path, frames):
-    with LogRecorder(path) as rec:
-        for msg in frames:
-            rec.on_message_received(msg)
-    return path
-
-
 def _decode(tmp_path, frames, name="run", suffix=".log", **kwargs):
-    log = _write(tmp_path / f"{name}{suffix}", frames)
+    log = recorded(tmp_path / f"{name}{suffix}", frames)
     out = tmp_path / f"{name}.npz"
     summary = decode_log(log, out, DB, **kwargs)
     return summary, dict(np.load(out))
@@ -171,7 +163,7 @@ def test_unknown_ids_wrong_lengths_and_status_messages(tmp_path):
 
 def test_no_imu_frames_is_said(tmp_path, capsys):
     frames = [encoded_frame("DeviceStatus", {}, i % 16, float(i)) for i in range(5)]
-    log = _write(tmp_path / "status.log", frames)
+    log = recorded(tmp_path / "status.log", frames)
     assert main(["decode", str(log), "-o", str(tmp_path / "status.npz")]) == 0
     captured = capsys.readouterr()
     assert "no IMU frames" in captured.out and "holds no IMU frames" in captured.err
@@ -181,7 +173,7 @@ def test_no_imu_frames_is_said(tmp_path, capsys):
 
 
 def test_truncated_log_decodes_what_is_readable_and_exits_1(tmp_path, capsys):
-    log = _write(tmp_path / "cut.log", list(imu_stream(1000, "classic")))
+    log = recorded(tmp_path / "cut.log", list(imu_stream(1000, "classic")))
     data = log.read_bytes()
     log.write_bytes(data[: len(data) // 2 - 5])
     out = tmp_path / "cut.npz"
@@ -196,7 +188,7 @@ def test_truncated_log_decodes_what_is_readable_and_exits_1(tmp_path, capsys):
 
 def test_csv_output_holds_the_same_tables(tmp_path):
     frames = [m for m in imu_stream(500, "classic") if _sample_of(m) != 250]
-    log = _write(tmp_path / "run.blf", frames)
+    log = recorded(tmp_path / "run.blf", frames)
     assert main(["decode", str(log), "-o", str(tmp_path / "run.csv")]) == 0
     npz = tmp_path / "run.npz"
     decode_log(log, npz, DB)
@@ -212,7 +204,7 @@ def test_csv_output_holds_the_same_tables(tmp_path):
 
 
 def test_bad_arguments_are_one_line_usage_errors(tmp_path, capsys):
-    log = _write(tmp_path / "ok.log", list(imu_stream(10, "classic")))
+    log = recorded(tmp_path / "ok.log", list(imu_stream(10, "classic")))
     for argv in (["decode", str(log), "-o", str(tmp_path / "x.txt")],
                  ["decode", str(tmp_path / "missing.log"), "-o", str(tmp_path / "x.npz")],
                  ["decode", str(tmp_path / "x.trc"), "-o", str(tmp_path / "x.npz")],
@@ -246,7 +238,7 @@ def test_full_counter_helpers():
 
 def test_decode_to_arrays_and_no_raw_imu(tmp_path):
     from host_tools.traffic.decode.decoder import decode_to_arrays
-    log = _write(tmp_path / "run.log", list(imu_stream(300, "fd")))
+    log = recorded(tmp_path / "run.log", list(imu_stream(300, "fd")))
     arrays = decode_to_arrays(log)
     assert arrays["imu_sample_counter"].size == 300 and "msg.ImuFd.dThetaX" in arrays
     assert main(["decode", str(log), "-o", str(tmp_path / "lean.npz"), "--no-raw-imu"]) == 0

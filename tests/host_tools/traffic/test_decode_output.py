@@ -16,22 +16,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from zlib_ng import zlib_ng
 
-from host_tools.canbus.logs import LogRecorder
 from host_tools.contract.dbc import load_database
 from host_tools.exceptions import CommandError
 from host_tools.traffic.decode import output
 from host_tools.traffic.decode.decoder import decode_log
 from host_tools.traffic.decode.output import Spool
-from tests.helpers.synth_frames import encoded_frame, imu_stream
+from tests.helpers.synth_frames import encoded_frame, imu_stream, recorded
 
 DB = load_database()
-
-
-def _write(path, frames):
-    with LogRecorder(path) as rec:
-        for msg in frames:
-            rec.on_message_received(msg)
-    return path
 
 
 def _logs():
@@ -65,7 +57,7 @@ def _content(path):
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("logs")
-    return {name: _write(folder / name, frames) for name, frames in _logs().items()}
+    return {name: recorded(folder / name, frames) for name, frames in _logs().items()}
 
 
 # sha256 of the sorted {member: content digest} of each log's decode (with, without the raw IMU

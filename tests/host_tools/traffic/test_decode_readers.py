@@ -19,16 +19,9 @@ from host_tools.canbus.logs import LogRecorder
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
 from host_tools.traffic.decode.decoder import decode_log
-from tests.helpers.synth_frames import encoded_frame, imu_stream
+from tests.helpers.synth_frames import encoded_frame, imu_stream, recorded
 
 DB = load_database()
-
-
-def _write(path, frames):
-    with LogRecorder(path) as rec:
-        for msg in frames:
-            rec.on_message_received(msg)
-    return path
 
 
 def _decoded(log, out, **kwargs):
@@ -84,7 +77,7 @@ def test_decode_is_the_same_through_either_reader(tmp_path_factory, fmt, suffix,
             out.append(can.Message(timestamp=msg.timestamp, arbitration_id=0x100, data=b"\0" * 3,
                                    is_extended_id=False))
     tmp = tmp_path_factory.mktemp("same")
-    log = _write(tmp / f"run{suffix}", out)
+    log = recorded(tmp / f"run{suffix}", out)
     if cut is not None:
         data = log.read_bytes()
         log.write_bytes(data[: int(len(data) * cut)])
@@ -95,7 +88,7 @@ def test_decode_is_the_same_through_either_reader(tmp_path_factory, fmt, suffix,
 def test_logs_converted_by_logconvert_decode_the_same(tmp_path, via):
     frames = list(imu_stream(600, "classic")) + list(imu_stream(200, "fd", first=900, t0=5.0))
     frames += [encoded_frame("DeviceStatus", {"State": 2}, i % 16, 10.0 + i) for i in range(10)]
-    source = _write(tmp_path / ("run.asc" if via == ".blf" else "run.blf"), frames)
+    source = recorded(tmp_path / ("run.asc" if via == ".blf" else "run.blf"), frames)
     converted = tmp_path / f"converted{via}"
     subprocess.run([sys.executable, "-m", "can.logconvert", str(source), str(converted)],
                    capture_output=True, text=True, timeout=120, check=True)
@@ -105,7 +98,7 @@ def test_logs_converted_by_logconvert_decode_the_same(tmp_path, via):
 
 def test_a_damaged_line_is_skipped_counted_and_exits_1(tmp_path, capsys):
     frames = list(imu_stream(2000, "classic"))
-    log = _write(tmp_path / "run.log", frames)
+    log = recorded(tmp_path / "run.log", frames)
     lines = log.read_bytes().split(b"\n")
     lines[1000] = b"(1.0) vcan0 not a frame"
     log.write_bytes(b"\n".join(lines))
@@ -196,7 +189,7 @@ def test_decode_imports_only_what_it_uses(tmp_path):
     """`decode --help` imports none of python-can, cantools, numpy; a decode of a .blf with a
     DBC compiled before imports numpy and none of python-can, cantools, numba, asammdf,
     pandas (start-up; the figures are in bench/bench_decode.py)."""
-    log = _write(tmp_path / "run.blf", list(imu_stream(50, "classic")))
+    log = recorded(tmp_path / "run.blf", list(imu_stream(50, "classic")))
     env = dict(os.environ, RINS_CACHE_DIR=str(tmp_path / "cache"))
 
     def probe(*argv):

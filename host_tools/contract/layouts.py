@@ -148,7 +148,14 @@ class SignalLayout:
                 scaled += self.offset
                 return scaled
             return np.array([int(v) * self.scale + self.offset for v in value.tolist()], dtype=np.float64)
-        scaled = value.astype(np.float64)
+        # value.astype(float64) * scale + offset, in raw's buffer (cast in place: no new array to page in)
+        if value.dtype == np.float64:
+            scaled = value
+        elif value.dtype.itemsize == 8:
+            scaled = value.view(np.float64)
+            scaled[...] = value
+        else:
+            scaled = value.astype(np.float64)
         scaled *= self.scale
         scaled += self.offset
         return scaled

@@ -240,8 +240,8 @@ class LogDecoder:
         counter than (forwards) to the old one's; the new run starts at the first such frame.
         Old frames before this block (a chunk boundary in between) stay in the old run.
         """
-        rows = np.flatnonzero((block.arbitration_id == self.sync_id) & ~block.has(EXTENDED)
-                              & (block.length == self.sync_length))
+        rows = np.flatnonzero(block.arbitration_id == self.sync_id)
+        rows = rows[(block.flags[rows] & EXTENDED == 0) & (block.length[rows] == self.sync_length)]
         if not rows.size or block.payload.shape[1] < self.sync_length:
             return None
         payloads = np.ascontiguousarray(block.payload[rows, : self.sync_length])
@@ -282,10 +282,11 @@ class LogDecoder:
 
     def _process(self, block: FrameBlock, index: np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
-        keys = block.arbitration_id.astype(np.int64)
+        keys = block.arbitration_id   # uint32: 29-bit IDs, and bit 31 for the extended ones
         extended = block.has(EXTENDED)
         if extended.any():
-            keys[extended] |= EXTENDED_KEY
+            keys = keys.copy()
+            keys[extended] |= np.uint32(EXTENDED_KEY)
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
         carried: dict[str, int] = {}    # rows in front of a message's table that an earlier chunk held back

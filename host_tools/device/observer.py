@@ -96,7 +96,8 @@ class DeviceClock:
             step -= CLASSIC_COUNTER_MODULUS   # nearer behind than ahead: an older sample
         self._set(self.sample_counter + step, wall_s)
 
-    def on_counters(self, full: np.ndarray, counters: np.ndarray, wall_s: np.ndarray, rate_hz: np.ndarray) -> None:
+    def on_counters(self, full: np.ndarray, counters: np.ndarray, wall_s: np.ndarray,
+                    rate_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``on_full_counter`` (where ``full``) or ``on_classic_counter`` for each frame in order,
         in numpy passes over up to STEADY_WINDOW frames (``_steady``); a frame a pass cannot
         vouch for, and the ONE_BY_ONE after it, go frame by frame.
@@ -111,30 +112,42 @@ class DeviceClock:
             The frames' timestamps, s.
         rate_hz : numpy.ndarray
             ImuSync.ImuRate, Hz; 0 where the frame gives none.
+
+        Returns
+        -------
+        sample_counter, rate_hz : numpy.ndarray
+            The clock's after each frame (-1 and 0 where still None): its device time there.
         """
         full = np.asarray(full, bool)
         counts = np.asarray(counters, np.int64)
         walls = np.asarray(wall_s, np.float64)
         rates = np.asarray(rate_hz, np.int64)
         start, n = 0, counts.size
+        counter_after, rate_after = np.full(n, -1, np.int64), np.zeros(n)
         while start < n:
             stop = min(n, start + STEADY_WINDOW)
             if self.sample_counter is not None:
-                start += self._steady(full[start:stop], counts[start:stop], walls[start:stop], rates[start:stop])
+                start += self._steady(full[start:stop], counts[start:stop], walls[start:stop], rates[start:stop],
+                                      counter_after[start:stop], rate_after[start:stop])
             if start < stop:
                 for k in range(start, min(n, start + ONE_BY_ONE)):
                     if full[k]:
                         self.on_full_counter(int(counts[k]), float(walls[k]), int(rates[k]) or None)
                     else:
                         self.on_classic_counter(int(counts[k]), float(walls[k]))
+                    counter_after[k] = -1 if self.sample_counter is None else self.sample_counter
+                    rate_after[k] = self.rate_hz or 0.0
                 start = min(n, start + ONE_BY_ONE)
+        return counter_after, rate_after
 
-    def _steady(self, full: np.ndarray, counts: np.ndarray, walls: np.ndarray, rates: np.ndarray) -> int:
+    def _steady(self, full: np.ndarray, counts: np.ndarray, walls: np.ndarray, rates: np.ndarray,
+                counter_after: np.ndarray, rate_after: np.ndarray) -> int:
         """Take the frames up to the first one that would be ignored (an older sample) or is a
-        reboot; return how many were taken. Until then every frame sets the counter: a full
-        one to itself, a classic one to the counter before plus its step from the low bits of
-        the one before (which are the counter before's), so within the stretch after each full
-        counter the counters are it plus the running sum of the steps."""
+        reboot; return how many were taken (and fill ``counter_after``, ``rate_after`` for them).
+        Until then every frame sets the counter: a full one to itself, a classic one to the
+        counter before plus its step from the low bits of the one before (which are the counter
+        before's), so within the stretch after each full counter the counters are it plus the
+        running sum of the steps."""
         modulus = CLASSIC_COUNTER_MODULUS
         before_low = np.concatenate(([self.sample_counter % modulus], counts[:-1] % modulus))
         steps = (counts - before_low) % modulus
@@ -147,9 +160,13 @@ class DeviceClock:
         bad = np.flatnonzero(np.where(full, counts < before, steps < 0))
         taken = int(bad[0]) if bad.size else counts.size
         if taken:
-            given = np.flatnonzero(full[:taken] & (rates[:taken] != 0))
-            if given.size:
-                self.rate_hz = float(rates[given[-1]])
+            given = np.where(full[:taken] & (rates[:taken] != 0), np.arange(taken), -1)
+            last_given = np.maximum.accumulate(given)
+            rate_after[:taken] = np.where(last_given >= 0, rates[:taken][np.maximum(last_given, 0)],
+                                          self.rate_hz or 0.0)
+            if last_given[-1] >= 0:
+                self.rate_hz = float(rates[last_given[-1]])
+            counter_after[:taken] = value[:taken]
             self._set(int(value[taken - 1]), float(walls[taken - 1]))
         return taken
 
@@ -423,8 +440,8 @@ class DeviceObserver:
         """The frames ``rows`` (increasing indices) of ``block``, each of an observed message
         and intact, taken in order as ``on_intact_message`` takes them one by one; their
         counters are decoded in one batch per message (``contract.layouts``), so no
-        ``can.Message`` is built, and the clock counters between two DeviceStatus frames go to
-        the clock together (``DeviceClock.on_counters``)."""
+        ``can.Message`` is built, and the clock counters go to the clock together
+        (``DeviceClock.on_counters``), which gives the device time of each status."""
         if not rows.size:
             return
         ids = block.arbitration_id[rows]
@@ -447,15 +464,22 @@ class DeviceObserver:
             if message.name == "ImuSync":
                 rate[mine] = layout.signal("ImuRate").decode(payloads)
         status = ids == self._status_id
-        full = ids != self._classic_id
+        counting = np.flatnonzero(~status)
         walls = block.timestamp_s[rows]
-        bounds = [0, *(np.flatnonzero(status[1:] != status[:-1]) + 1).tolist(), rows.size]
-        for first, end in zip(bounds[:-1], bounds[1:]):
-            if status[first]:
-                for k, wall_s in enumerate(walls[first:end].tolist(), start=first):
-                    self.timeline.add_status(statuses[k], wall_s, self.clock.time_s)
-            else:   # the clock counters between two DeviceStatus frames: numpy passes
-                self.clock.on_counters(full[first:end], counter[first:end], walls[first:end], rate[first:end])
+        time_before_s = self.clock.time_s
+        counter_after, rate_after = self.clock.on_counters(ids[counting] != self._classic_id, counter[counting],
+                                                           walls[counting], rate[counting])
+        # a DeviceStatus frame takes the device time after the last counter before it (the
+        # timeline moves no clock, so the clock can take all of them first)
+        before = np.searchsorted(counting, np.flatnonzero(status)).tolist()
+        for k, j in zip(np.flatnonzero(status).tolist(), before):
+            if j == 0:
+                time_s = time_before_s
+            elif counter_after[j - 1] < 0 or rate_after[j - 1] == 0:
+                time_s = None
+            else:
+                time_s = int(counter_after[j - 1]) / float(rate_after[j - 1])
+            self.timeline.add_status(statuses[k], float(walls[k]), time_s)
 
     def _on_counter(self, name: str, counter: int, wall_s: float, rate_hz: int | None) -> None:
         if name == "ImuClassicGimbal":

@@ -99,7 +99,8 @@ def test_counters_in_numpy_passes_move_the_clock_as_one_by_one(runs, full, low, 
     kinds mixed: full counters (ImuSync with its rate, ImuFd without) that step on, stand
     still, step back a little (older samples) or far (reboots), jump; classic ones that step
     on, stand still, step back and jump; classic ones before any full counter (ignored); the
-    pass window full size and tiny (passes end mid-run); on a clock started or not."""
+    pass window full size and tiny (passes end mid-run); on a clock started or not. The clock
+    after each frame (its device time there) as one by one too."""
     from host_tools.device import observer
 
     saved = observer.STEADY_WINDOW
@@ -112,7 +113,7 @@ def test_counters_in_numpy_passes_move_the_clock_as_one_by_one(runs, full, low, 
             low = full % 4096
         k = 1
         for run in runs:
-            kinds, counters, walls, rates = [], [], [], []
+            kinds, counters, walls, rates, after = [], [], [], [], []
             for kind, step, rate in run:
                 wall_s = 0.005 * k
                 k += 1
@@ -126,9 +127,11 @@ def test_counters_in_numpy_passes_move_the_clock_as_one_by_one(runs, full, low, 
                     one.on_classic_counter(low, wall_s)
                     counters.append(low)
                 kinds.append(kind == "full"), walls.append(wall_s), rates.append(rate)
-            batch.on_counters(np.array(kinds, bool), np.array(counters, np.int64), np.array(walls),
-                              np.array(rates, np.int64))
+                after.append((-1 if one.sample_counter is None else one.sample_counter, one.rate_hz or 0.0))
+            counter_after, rate_after = batch.on_counters(np.array(kinds, bool), np.array(counters, np.int64),
+                                                          np.array(walls), np.array(rates, np.int64))
             assert vars(one) == vars(batch)
+            assert list(zip(counter_after.tolist(), rate_after.tolist())) == after
     finally:
         observer.STEADY_WINDOW = saved
 

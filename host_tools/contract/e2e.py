@@ -28,6 +28,7 @@ import numpy as np
 from crccheck.crc import Crc8Autosar, Crc16CcittFalse, CrcBase
 
 CLASSIC_MAX_LEN = 8
+CRC_BLOCK_BYTES = 1 << 20     # payload bytes whose CRCs batch_frame_crc computes together (about a core's L2)
 
 
 def _crc_class(length: int) -> type[CrcBase]:
@@ -188,10 +189,14 @@ def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     if length % 2:   # an odd length: a zero byte after the last one adds nothing (its table is zero)
         payloads = np.concatenate([payloads, np.zeros((n, 1), np.uint8)], axis=1)
     pairs = np.ascontiguousarray(payloads).view("<u2")   # (n, pairs): bytes 2j | 2j + 1 << 8
-    index = np.empty(n, np.intp)
-    for j in range(crc.bytewidth() // 2, tables.shape[0]):   # (CRC-16: pair 0 is the stored Crc)
-        np.copyto(index, pairs[:, j])
-        out ^= tables[j][index]
+    rows = max(1, CRC_BLOCK_BYTES // length)
+    index = np.empty(min(n, rows), np.intp)
+    for start in range(0, n, rows):   # a block of rows at a time, its bytes in cache across the look-ups
+        block, crcs = pairs[start: start + rows], out[start: start + rows]
+        block_index = index[: len(block)]
+        for j in range(crc.bytewidth() // 2, tables.shape[0]):   # (CRC-16: pair 0 is the stored Crc)
+            np.copyto(block_index, block[:, j])
+            crcs ^= tables[j][block_index]
     return out
 
 

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from host_tools.contract import e2e
 from host_tools.contract.dbc import load_database
 from host_tools.contract.e2e import (
     batch_crc_ok,
@@ -81,6 +82,12 @@ def test_batch_frame_crc_equals_frame_crc(frame_id, payloads):
     expected = [frame_crc(frame_id, bytes(row)) for row in payloads]
     assert batch_frame_crc(frame_id, payloads).tolist() == expected
     assert batch_crc_ok(frame_id, payloads).tolist() == [crc_ok(frame_id, bytes(r)) for r in payloads]
+    block_bytes = e2e.CRC_BLOCK_BYTES
+    try:   # rows in blocks of a few (of one row, for the longest frames), as a long batch is
+        e2e.CRC_BLOCK_BYTES = 64
+        assert batch_frame_crc(frame_id, payloads).tolist() == expected
+    finally:
+        e2e.CRC_BLOCK_BYTES = block_bytes
 
 
 def test_batch_crc_ok_on_sealed_frames():

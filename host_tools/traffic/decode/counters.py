@@ -1,6 +1,7 @@
 """Sample counters: the IMU frames' wrapped Counter unwrapped to the full sample counter,
 bounded by the ImuSync frames around each frame (see ``full_counters``), and stale
-re-sends told from frames a turn ahead (``not_stale``).
+re-sends told from frames a turn ahead (``not_stale``) or from the frames the syncs
+around them allow (``outside_sync_window``).
 """
 
 from __future__ import annotations
@@ -84,6 +85,26 @@ def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.nda
         keep[np.flatnonzero(first_of_run) if kept is None else kept[first_of_run]] = False
         kept = np.flatnonzero(keep)
     return keep
+
+
+def between_close_syncs(previous_sync: np.ndarray, next_sync: np.ndarray, modulus: int) -> np.ndarray:
+    """Bool mask of the frames between two ImuSync close enough to place them for certain:
+    both known, and the window ``[previous - W, next + W]`` shorter than ``modulus``."""
+    return ((previous_sync != NO_SYNC) & (next_sync != NO_SYNC)
+            & (next_sync - previous_sync + 2 * SYNC_WINDOW_SAMPLES < modulus))
+
+
+def outside_sync_window(low: np.ndarray, modulus: int, previous_sync: np.ndarray,
+                        next_sync: np.ndarray) -> np.ndarray:
+    """Bool mask of the frames between close syncs (``between_close_syncs``) whose Counter
+    (mod ``modulus``) no counter in ``[previous - W, next + W]`` has: no frame sent in that
+    interval, so an old frame sent again (more than W samples late). Its placement by the
+    syncs in ``full_counters`` would be below ``previous - W``, raised a whole turn above
+    ``next + W``."""
+    upper = next_sync + SYNC_WINDOW_SAMPLES
+    below_upper = _mod(upper - np.asarray(low, dtype=np.int64), modulus, in_place=True)   # upper - placement
+    return between_close_syncs(previous_sync, next_sync, modulus) & (
+        below_upper > upper - (previous_sync - SYNC_WINDOW_SAMPLES))
 
 
 def _mod(values: np.ndarray, modulus: int, in_place: bool = False) -> np.ndarray:

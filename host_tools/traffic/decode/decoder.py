@@ -25,7 +25,9 @@ IMU reassembly:
   stream increasing and is at least the ``SampleCounter`` of the latest ImuSync seen
   minus ``SYNC_WINDOW_SAMPLES`` (ImuSync names the latest sample sent, so later frames
   are newer). Frames before the first ImuSync are placed by continuity and anchored
-  to it. A sample is kept only when all four frames are present and intact;
+  to it. An old frame sent again is dropped (``_place``), also when sent more than
+  ``SYNC_WINDOW_SAMPLES`` late (outside the window of the syncs around it). A
+  sample is kept only when all four frames are present and intact;
 - fd: ImuFd carries the full 32-bit counter (unwrapped the same way past 2**32);
 - a missing sample is never filled: it is a row of the gap table, with reason
   ``crc`` (a frame of it failed its CRC), ``counter`` (some but not all of its
@@ -54,7 +56,14 @@ from host_tools.contract.layouts import MessageLayout, rows_within_tables
 from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.outputs import OutputSet
-from host_tools.traffic.decode.counters import NO_SYNC, SYNC_WINDOW_SAMPLES, full_counters, not_stale
+from host_tools.traffic.decode.counters import (
+    NO_SYNC,
+    SYNC_WINDOW_SAMPLES,
+    between_close_syncs,
+    full_counters,
+    not_stale,
+    outside_sync_window,
+)
 from host_tools.traffic.decode.imu import IMU_FORMATS, IMU_MESSAGES, ImuAssembler, gap_table
 from host_tools.traffic.decode.output import Spool, imu_columns, write_csvs, write_npz
 
@@ -378,28 +387,28 @@ class LogDecoder:
             if table is None:
                 continue
             # the frames (in index order) between each two known syncs: previous_sync is the latest before
-            # each frame (-1: none), has_next whether one follows; the bounds are those syncs' counters
+            # each frame (-1: none); the bounds are those syncs' counters (NO_SYNC: none)
             between = np.diff(np.searchsorted(table["_index"], known_index), prepend=0, append=table["_index"].size)
             previous_sync = np.repeat(np.arange(-1, known_index.size), between)
-            has_next = np.repeat(np.arange(known_index.size + 1) < known_index.size, between)
             bounds = (np.repeat(np.concatenate([[NO_SYNC], known_counter]), between),
                       np.repeat(np.concatenate([known_counter, [NO_SYNC]]), between), previous_sync)
-            if not final and table["_index"].size <= CHUNK_FRAMES:
+            if not final and between[-1] <= CHUNK_FRAMES:
                 # frames after the last ImuSync wait for the next one, which bounds them from above
+                # (up to a chunk of them, whatever the chunk they came in: no sync for longer is continuity)
                 n = table["_index"].size - int(between[-1])
                 if n < table["_index"].size:
                     last = table["_index"][n - 1] if n else -1
                     self.carry[name] = (table["_payload"][n:], table["_index"][n:], table["time_s"][n:])
                     self.carry_bad[name] = bad[bad > last]
                     table, bad = {k: v[:n] for k, v in table.items()}, bad[bad <= last]
-                    has_next, bounds = has_next[:n], tuple(b[:n] for b in bounds)
+                    bounds = tuple(b[:n] for b in bounds)
             if table["_index"].size == 0:
                 continue
             if not known_counter.size:
                 self._warn_once("no ImuSync before the IMU frames: the sample counter is unwrapped by "
                                 "continuity only")
             state = self.state[name]
-            full, table = self._place(table, state, bounds, has_next)
+            full, table = self._place(table, state, bounds)
             if bad.size:
                 # a CRC-failed frame most likely held the sample after the kept frame before it
                 before = np.searchsorted(table["_index"], bad) - 1
@@ -412,34 +421,44 @@ class LogDecoder:
         self._advance_sync(sync_counter)
         self._emit(self.imu.take(final=final))
 
-    def _place(self, table: dict[str, np.ndarray], state: _MessageState, bounds, has_next: np.ndarray):
+    def _place(self, table: dict[str, np.ndarray], state: _MessageState, bounds):
         """Full sample counters of one message's frames (``full_counters``) and the frames kept.
 
         A stale frame (an old frame sent again) is dropped: between two ImuSync close enough
-        to place it for certain, by its placement (not newer than a frame already placed);
-        elsewhere also by a Counter a little behind the frame before (``not_stale``; after
-        a loss of 4032 to 4095 samples without syncs that drops up to a sync interval of
-        good frames too, which then show as a gap). Placing again without the dropped
-        frames keeps the continuity right.
+        to place it for certain, by its placement (outside the syncs' window ``[previous -
+        W, next + W]``, ``outside_sync_window``: sent more than W samples late; or not newer
+        than a frame already placed); elsewhere also by a Counter a little behind the frame
+        before (``not_stale``; after a loss of 4032 to 4095 samples without syncs that drops
+        up to a sync interval of good frames too, which then show as a gap). Placing again
+        without the dropped frames keeps the continuity right.
         """
         low = table["Counter"].astype(np.int64, copy=False)
         previous, following, _ = bounds
-        keep = not_stale(low, self.imu.counter_modulus, state.last_low)
+        modulus = self.imu.counter_modulus
+        keep = not_stale(low, modulus, state.last_low)
         if not keep.all():
-            keep |= ((previous != NO_SYNC) & has_next &   # between close syncs
-                     (following - previous + 2 * SYNC_WINDOW_SAMPLES < self.imu.counter_modulus))
+            keep |= between_close_syncs(previous, following, modulus)
         floor = -1 if state.last_full is None else state.last_full
-        for _ in range(8):
-            kept_low, *kept_bounds = _rows_of(keep, low, *bounds)
-            full = full_counters(kept_low, self.imu.counter_modulus, state.last_full, *kept_bounds)
-            if not full.size or (full[0] > floor and (full[1:] > full[:-1]).all()):   # each newer than all before
+        full = self._placed(keep, low, state, bounds)
+        last = keep.size - 1 - int(np.argmax(keep[::-1]))   # the last frame kept
+        if full.size and not _within_last_window(int(full[-1]), previous[last], following[last], modulus):
+            # a frame outside its syncs' window was raised a turn, and every frame after it with it
+            late = outside_sync_window(low, modulus, previous, following) & keep
+            if late.any():
+                keep &= ~late
+                full = self._placed(keep, low, state, bounds)
+        for attempt in range(8):   # at most 8 placements; then the increasing ones are kept
+            newer = _newer_than_before(full, floor)
+            if newer is None:
                 break
-            newer = full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
             keep[np.flatnonzero(keep)[~newer]] = False
-        else:  # still not increasing after 8 passes: keep the increasing ones
-            keep[np.flatnonzero(keep)[~newer]] = False
-            full = full[newer]
+            full = self._placed(keep, low, state, bounds) if attempt < 7 else full[newer]
         return full, dict(zip(table, _rows_of(keep, *table.values())))
+
+    def _placed(self, keep: np.ndarray, low: np.ndarray, state: _MessageState, bounds) -> np.ndarray:
+        """``full_counters`` of the frames of ``keep``."""
+        kept_low, *kept_bounds = _rows_of(keep, low, *bounds)
+        return full_counters(kept_low, self.imu.counter_modulus, state.last_full, *kept_bounds)
 
     def _choose_format(self, good: dict[str, dict[str, np.ndarray]]) -> bool:
         """Pick the IMU format from the first chunk with IMU frames (the one with more frames)."""
@@ -590,6 +609,22 @@ def _decoded(layout: MessageLayout, payloads: np.ndarray, index: np.ndarray, tim
     table = layout.decode(payloads)
     table["time_s"], table["_index"], table["_payload"] = times, index, payloads
     return table
+
+
+def _newer_than_before(full: np.ndarray, floor: int) -> np.ndarray | None:
+    """None when each full counter is newer than all before it (and than ``floor``), else the
+    bool mask of those that are."""
+    if not full.size or (full[0] > floor and (full[1:] > full[:-1]).all()):
+        return None
+    return full > np.maximum.accumulate(np.concatenate([[floor], full]))[:-1]
+
+
+def _within_last_window(last_full: int, previous_sync: int, next_sync: int, modulus: int) -> bool:
+    """Whether the last frame placed (``last_full``, between syncs ``previous_sync`` and
+    ``next_sync``) is between close syncs and not above ``next + W``: then no frame was raised
+    a turn (``full_counters`` raises every frame after a raised one, and a raised frame between
+    close syncs lands above ``next + W``), so none is outside its syncs' window."""
+    return bool(between_close_syncs(previous_sync, next_sync, modulus)) and last_full <= next_sync + SYNC_WINDOW_SAMPLES
 
 
 def _rows_of(mask: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -171,3 +171,22 @@ def test_hostile_replay_arguments(bases, tmp_path, argv, status, says):
         assert says in result.err, result.describe()
     if status == 0:
         assert f"{log}: " in result.out and "faults seen:" in result.out, result.describe()
+
+
+def test_a_rotated_set_without_its_base_file_replays_as_inspect_reads_it(bases, tmp_path):
+    """A recorder killed as it rotated leaves the parts and no base file: the replay reads up to
+    the last part and says so, exit 1, as inspect does (it used to refuse the set: no such file)."""
+    import can
+
+    base = tmp_path / "day.log"
+    with can.SizedRotatingLogger(str(base), max_bytes=30_000) as logger:
+        for msg in can.LogReader(bases["classic.log"]):
+            logger.on_message_received(msg)
+    base.unlink()
+    assert list(tmp_path.glob("day_*.log"))
+    replay = run_host(["monitor", "--replay", base, "--speed", "max", "--plain", "--interval", "1h"])
+    inspect = run_host(["inspect", base])
+    assert_promise(replay)
+    assert replay.status == inspect.status == 1, replay.describe()
+    assert replay.out[replay.out.index(f"{base}: "):] == inspect.out
+    assert "is missing" in replay.err and replay.err.replace("monitor", "inspect") == inspect.err

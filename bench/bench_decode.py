@@ -175,11 +175,11 @@ def check_fast_writer(directory: Path, minutes: float) -> None:
     fast.unlink()
 
 
-def _best_s(run, repeats: int, fresh: Path | None = None):
+def best_s(run, repeats: int, fresh: Path | None = None):
     """(best wall-clock seconds of ``repeats`` calls of ``run``, what the last call returned).
     ``fresh``: the output the call writes, removed before each call (not timed), so that each
     one writes a new file as the first decode of a log does (see ``readers``)."""
-    best = float("inf")
+    best, result = float("inf"), None
     for _ in range(repeats):
         if fresh is not None:
             fresh.unlink(missing_ok=True)
@@ -187,6 +187,13 @@ def _best_s(run, repeats: int, fresh: Path | None = None):
         result = run()
         best = min(best, time.perf_counter() - start)
     return best, result
+
+
+def best_process(argv: list[str], repeats: int, fresh: Path | None = None) -> tuple[float, str]:
+    """(best wall-clock seconds of ``repeats`` runs of the process ``argv``, its last stdout);
+    ``fresh`` as in ``best_s``."""
+    return best_s(lambda: subprocess.run(argv, cwd=REPO, check=True, capture_output=True, text=True,
+                                         timeout=3600).stdout, repeats, fresh)
 
 
 def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
@@ -212,13 +219,13 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
         frames = write_log(log, minutes, t0=t0)
         if not t0:
             logs[suffix] = log
-        python_can_s, n = _best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
-        vector_s, m = _best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
+        python_can_s, n = best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
+        vector_s, m = best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
         assert n == m == frames
         today_npz, vector_npz = directory / "today.npz", directory / "vector.npz"
-        today_s, today = _best_s(lambda: decode_log(log, today_npz, db, python_can=True), repeats, today_npz)
-        decode_s, vector = _best_s(lambda: decode_log(log, vector_npz, db), repeats, vector_npz)
-        replace_s, _ = _best_s(lambda: decode_log(log, vector_npz, db), repeats)
+        today_s, today = best_s(lambda: decode_log(log, today_npz, db, python_can=True), repeats, today_npz)
+        decode_s, vector = best_s(lambda: decode_log(log, vector_npz, db), repeats, vector_npz)
+        replace_s, _ = best_s(lambda: decode_log(log, vector_npz, db), repeats)
         replacing.append(f"{label} {replace_s:.3f} s ({python_can_s / replace_s:.1f}x)")
         assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
         print(f"{label:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
@@ -246,26 +253,14 @@ print(decoded)
 """
 
 
-def _process_s(argv: list[str], repeats: int, fresh: Path | None = None) -> float:
-    """Best wall-clock seconds of ``repeats`` runs of ``argv``; ``fresh`` as in ``_best_s``."""
-    best = float("inf")
-    for _ in range(repeats):
-        if fresh is not None:
-            fresh.unlink(missing_ok=True)
-        start = time.perf_counter()
-        subprocess.run(argv, cwd=REPO, check=True, capture_output=True, timeout=3600)
-        best = min(best, time.perf_counter() - start)
-    return best
-
-
 def processes(logs: dict[str, Path], directory: Path, repeats: int) -> None:
     """Whole processes, start-up included: `rins-host decode` against the hand-written peer."""
     host = [sys.executable, "-m", "host_tools.cli"]
     print(f"== whole processes (best of {repeats}; start-up included; each decode writes a new .npz), {load()}")
     print(f"{'log':<6}{'LogReader + Message.decode s':>30}{'rins-host decode s':>20}{'ratio':>8}")
     for suffix, log in logs.items():
-        peer = _process_s([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)
-        ours = _process_s([*host, "decode", str(log), "-o", str(directory / "p.npz")], repeats, directory / "p.npz")
+        peer = best_process([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)[0]
+        ours = best_process([*host, "decode", str(log), "-o", str(directory / "p.npz")], repeats, directory / "p.npz")[0]
         print(f"{suffix:<6}{peer:>30.2f}{ours:>20.2f}{peer / ours:>7.1f}x")
     small = directory / "small.blf"
     write_log(small, 0.5)
@@ -276,7 +271,7 @@ def processes(logs: dict[str, Path], directory: Path, repeats: int) -> None:
             ("rins-host decode (30-s .blf, 24k frames)", [*host, "decode", str(small), "-o",
                                                           str(directory / "s.npz")])]
     for label, argv in rows:
-        print(f"  {label:<48}{_process_s(argv, repeats):>7.2f} s")
+        print(f"  {label:<48}{best_process(argv, repeats)[0]:>7.2f} s")
     probe = ("import sys, runpy; sys.argv = ['rins-host', 'decode', sys.argv[1], '-o', sys.argv[2]]\n"
              "from host_tools.cli import main\nmain(sys.argv[1:])\n"
              "print(' '.join(m for m in ('can', 'cantools', 'numpy', 'numba', 'asammdf', 'pandas') if m in sys.modules))")

@@ -21,17 +21,14 @@ the figures.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from bench_decode import write_log  # noqa: E402
+from bench_decode import best_process, load, write_log  # noqa: E402
 
 _PER_MESSAGE = """
 import sys
@@ -44,19 +41,6 @@ for block in open_log(sys.argv[1]):
         stats(msg)
 print("\\n".join(format_report(stats.report(), sys.argv[1])))
 """
-
-
-def load() -> str:
-    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
-def _run(argv: list[str], repeats: int) -> tuple[float, str]:
-    best, out = float("inf"), ""
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = subprocess.run(argv, cwd=REPO, check=True, capture_output=True, text=True, timeout=3600).stdout
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def main() -> None:
@@ -72,8 +56,8 @@ def main() -> None:
         for suffix in (".blf", ".log"):
             log = Path(tmp) / f"inspect{suffix}"
             frames = write_log(log, minutes)
-            peer_s, peer_out = _run([sys.executable, "-c", _PER_MESSAGE, str(log)], repeats)
-            ours_s, ours_out = _run([sys.executable, "-m", "host_tools.cli", "inspect", str(log)], repeats)
+            peer_s, peer_out = best_process([sys.executable, "-c", _PER_MESSAGE, str(log)], repeats)
+            ours_s, ours_out = best_process([sys.executable, "-m", "host_tools.cli", "inspect", str(log)], repeats)
             print(f"{suffix:<6}{frames:>9}{peer_s:>20.2f}{ours_s:>21.2f}{peer_s / ours_s:>6.1f}x"
                   f"{str(peer_out == ours_out):>13}  {load().removeprefix('load average ')}", flush=True)
 

@@ -21,8 +21,6 @@ printed beside the figures.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,7 +29,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from bench_decode import write_log  # noqa: E402
+from bench_decode import best_process, load, write_log  # noqa: E402
 
 # The command with the replay loop it had before (python-can's reader, one message at a time).
 _PER_MESSAGE = """
@@ -63,19 +61,6 @@ monitor.open_log = lambda path: path     # the thread gets the path, as it did
 monitor._Replay.run = run
 sys.exit(main(sys.argv[1:]))
 """
-
-
-def load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
-def _run(argv: list[str], repeats: int) -> tuple[float, str]:
-    best, out = float("inf"), ""
-    for _ in range(repeats):
-        start = time.perf_counter()
-        out = subprocess.run(argv, cwd=REPO, check=True, capture_output=True, text=True, timeout=3600).stdout
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def _report(out: str, log: Path) -> str:
@@ -127,16 +112,16 @@ def main() -> None:
         for label, log, frames in logs:
             old_s, new_s = _in_process(log, repeats)
             print(f"{label:<13}{frames:>9}{frames / old_s:>19,.0f}{frames / new_s:>19,.0f}{old_s / new_s:>7.1f}x"
-                  f"  {load()}", flush=True)
+                  f"  {load().removeprefix('load average ')}", flush=True)
         print(f"\n== rins-host {' '.join(command)} LOG, whole processes (best of {repeats}; start-up included)")
         print(f"{'log':<13}{'frames':>9}{'old path s':>12}{'new path s':>12}{'ratio':>8}{'same report':>13}"
               f"  load average at the end")
         for label, log, frames in logs:
-            old_s, old_out = _run([sys.executable, "-c", _PER_MESSAGE, *command, str(log)], repeats)
-            new_s, new_out = _run([sys.executable, "-m", "host_tools.cli", *command, str(log)], repeats)
+            old_s, old_out = best_process([sys.executable, "-c", _PER_MESSAGE, *command, str(log)], repeats)
+            new_s, new_out = best_process([sys.executable, "-m", "host_tools.cli", *command, str(log)], repeats)
             same = _report(old_out, log) == _report(new_out, log)
             print(f"{label:<13}{frames:>9}{old_s:>12.2f}{new_s:>12.2f}{old_s / new_s:>7.1f}x{str(same):>13}"
-                  f"  {load()}", flush=True)
+                  f"  {load().removeprefix('load average ')}", flush=True)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ printed beside the figures.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
@@ -23,6 +22,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from bench_decode import best_s, load  # noqa: E402
+
 from host_tools.canbus.logs import LogRecorder  # noqa: E402
 from host_tools.canbus.rotated import log_set  # noqa: E402
 from host_tools.contract.dbc import load_database  # noqa: E402
@@ -30,23 +31,10 @@ from host_tools.traffic.decode.decoder import decode_log  # noqa: E402
 from tests.helpers.synth_frames import imu_stream  # noqa: E402
 
 
-def load() -> str:
-    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
 def _write(path: Path, frames, rotate) -> None:
     with LogRecorder(path, rotate=rotate) as rec:
         for msg in frames:
             rec.on_message_received(msg)
-
-
-def _best_s(run, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def main() -> None:
@@ -70,7 +58,7 @@ def main() -> None:
                      ("set, python-can's reader (before)", rotated, True)]
             figures = {}
             for label, log, python_can in cases:
-                seconds = _best_s(lambda: decode_log(log, out, db, python_can=python_can), args.repeats)
+                seconds = best_s(lambda: decode_log(log, out, db, python_can=python_can), args.repeats)[0]
                 figures[label] = seconds
                 print(f"  {suffix} {label:<36} {seconds:7.2f} s  {len(frames) / seconds / 1e3:8.0f} k frames/s")
             files = len(log_set(rotated))

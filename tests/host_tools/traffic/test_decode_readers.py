@@ -12,12 +12,13 @@ import time
 import can
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from host_tools.canbus.logs import LogRecorder
 from host_tools.cli import main
 from host_tools.contract.dbc import load_database
+from host_tools.exceptions import CommandError
 from host_tools.traffic.decode.decoder import decode_log
 from tests.helpers.synth_frames import encoded_frame, imu_stream, recorded
 
@@ -32,8 +33,16 @@ def _decoded(log, out, **kwargs):
 
 def assert_same_decode(log, tmp_path):
     """The decode of ``log`` by both paths: every array equal; where reading stopped, the
-    same frame and time (the reason's wording is each reader's own)."""
-    ref_summary, ref = _decoded(log, tmp_path / "ref.npz", python_can=True)
+    same frame and time (the reason's wording is each reader's own); a log of which python-can
+    reads no frame (cut inside its first container) is refused by both, nothing written."""
+    try:
+        ref_summary, ref = _decoded(log, tmp_path / "ref.npz", python_can=True)
+    except CommandError as refused:
+        assert "no frame could be read" in str(refused)
+        with pytest.raises(CommandError, match="no frame could be read"):
+            _decoded(log, tmp_path / "got.npz")
+        assert not (tmp_path / "ref.npz").exists() and not (tmp_path / "got.npz").exists()
+        return None
     summary, got = _decoded(log, tmp_path / "got.npz")
     assert set(got) == set(ref)
     for key in ref:
@@ -50,6 +59,7 @@ def assert_same_decode(log, tmp_path):
        n=st.integers(20, 400), faults=st.lists(st.tuples(st.integers(0, 5000), st.sampled_from(
            ["drop", "corrupt", "repeat", "remote", "error", "unknown", "short"])), max_size=30),
        cut=st.one_of(st.none(), st.floats(0.05, 1.0)))
+@example(fmt="classic", suffix=".blf", n=20, faults=[], cut=0.25)   # cut inside the only container: no frame
 def test_decode_is_the_same_through_either_reader(tmp_path_factory, fmt, suffix, n, faults, cut):
     frames = list(imu_stream(n, fmt, first=4000))
     fault_at = {i % len(frames): kind for i, kind in faults}

@@ -285,12 +285,16 @@ def check_counters(counters: np.ndarray, modulus: int, previous: int | None = No
     if counters.size:
         before[1:] = counters[:-1]
         before[0] = counters[0] - 1 if previous is None else previous
-    delta = np.subtract(counters, before, out=before)
-    if modulus & (modulus - 1) == 0:   # a power of two (every Counter's): the same as % modulus, a bit mask
-        delta &= modulus - 1
-    else:
-        delta %= modulus
-    return CounterCheck(delta, modulus)
+    return CounterCheck(counter_mod(np.subtract(counters, before, out=before), modulus, in_place=True), modulus)
+
+
+def counter_mod(values: np.ndarray, modulus: int, in_place: bool = False) -> np.ndarray:
+    """``np.mod(values, modulus)`` of integers (in ``values`` itself with ``in_place``); a bit mask
+    when ``modulus`` is a power of two (every Counter's), the same values ten times faster."""
+    target = values if in_place else None
+    if modulus & (modulus - 1) == 0:
+        return np.bitwise_and(values, modulus - 1, out=target)
+    return np.mod(values, modulus, out=target)
 
 
 def upload_checksum(motion_codes: Sequence[int]) -> int:

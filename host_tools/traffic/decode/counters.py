@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from host_tools.contract.e2e import counter_mod
+
 SYNC_WINDOW_SAMPLES = 64      # frames of samples up to this far before an ImuSync may still follow it
 NO_SYNC = np.iinfo(np.int64).min // 4
 
@@ -36,14 +38,14 @@ def full_counters(low: np.ndarray, modulus: int, previous_full: int | None,
         return low.copy()
     has_previous, has_next = previous_sync != NO_SYNC, next_sync != NO_SYNC
     upper = next_sync + SYNC_WINDOW_SAMPLES
-    resolved = _mod(np.subtract(upper, low), modulus, in_place=True)
+    resolved = counter_mod(np.subtract(upper, low), modulus, in_place=True)
     np.subtract(upper, resolved, out=resolved)
     narrow = np.subtract(next_sync, previous_sync, out=upper) < modulus - 2 * SYNC_WINDOW_SAMPLES
     narrow &= has_previous
     resolvable = has_next & narrow
     if resolvable.all():   # the usual chunk: every frame resolved by its syncs, none by continuity
         return raise_to_bound(resolved, np.subtract(previous_sync, SYNC_WINDOW_SAMPLES, out=upper), modulus)
-    steps = _mod(np.diff(low), modulus)
+    steps = counter_mod(np.diff(low), modulus)
     steps[steps == 0] = modulus
     slot = np.zeros(n, np.int64) if sync_slot is None else np.asarray(sync_slot)
     run = np.concatenate([[0], np.cumsum(steps != 1)])
@@ -76,7 +78,7 @@ def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.nda
         before = np.empty_like(kept_low)
         before[0] = kept_low[0] - 1 if previous_low is None else previous_low
         before[1:] = kept_low[:-1]
-        behind = _mod(np.subtract(before, kept_low, out=before), modulus, in_place=True)
+        behind = counter_mod(np.subtract(before, kept_low, out=before), modulus, in_place=True)
         stale = (behind >= 1) & (behind <= SYNC_WINDOW_SAMPLES)
         if not stale.any():
             break
@@ -102,18 +104,9 @@ def outside_sync_window(low: np.ndarray, modulus: int, previous_sync: np.ndarray
     syncs in ``full_counters`` would be below ``previous - W``, raised a whole turn above
     ``next + W``."""
     upper = next_sync + SYNC_WINDOW_SAMPLES
-    below_upper = _mod(upper - np.asarray(low, dtype=np.int64), modulus, in_place=True)   # upper - placement
+    below_upper = counter_mod(upper - np.asarray(low, dtype=np.int64), modulus, in_place=True)   # upper - placement
     return between_close_syncs(previous_sync, next_sync, modulus) & (
         below_upper > upper - (previous_sync - SYNC_WINDOW_SAMPLES))
-
-
-def _mod(values: np.ndarray, modulus: int, in_place: bool = False) -> np.ndarray:
-    """``np.mod(values, modulus)`` of integers (in ``values`` itself with ``in_place``); a bit mask
-    when ``modulus`` is a power of two (every Counter's), the same values ten times faster."""
-    target = values if in_place else None
-    if modulus & (modulus - 1) == 0:
-        return np.bitwise_and(values, modulus - 1, out=target)
-    return np.mod(values, modulus, out=target)
 
 
 def raise_to_bound(full: np.ndarray, lower_bound: np.ndarray, modulus: int) -> np.ndarray:

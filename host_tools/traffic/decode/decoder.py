@@ -338,8 +338,9 @@ class LogDecoder:
         if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
             counts.range_errors += int(np.count_nonzero(~in_range))
             payloads, index, times = payloads[in_range], index[in_range], times[in_range]
-        counter = layout.signal("Counter").decode(payloads)
-        modulus = 1 << layout.signal("Counter").length
+        counter_signal = layout.signal("Counter")
+        counter = counter_signal.decode(payloads)
+        modulus = 1 << counter_signal.length
         check = check_counters(counter, modulus, previous=state.last_counter)
         repeated = check.repeated
         if counter.size:

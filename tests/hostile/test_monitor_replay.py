@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import pytest
 
+from host_tools.canbus.blocks import open_log
+from host_tools.canbus.logs import read_log
 from tests.hostile.corpus import damaged
 from tests.hostile.harness import assert_promise, run_host
 
@@ -21,38 +23,21 @@ def corpus(bases, tmp_path_factory):
     return damaged(bases, tmp_path_factory.mktemp("corpus"))
 
 
-def _blocks(path):
-    """open_log's blocks of ``path`` up to where it stops, or None when the readers refuse it."""
-    from host_tools.canbus.blocks import open_log
+def _read_up_to_the_stop(read, path):
+    """What ``read(path)`` yields up to where the log stops, or None when the readers refuse it
+    (``read``: open_log, the replay now; read_log, python-can's reader, the replay before)."""
     from host_tools.canbus.frames import LogReadError
     from host_tools.exceptions import CommandError, UsageError
 
-    blocks = []
+    items = []
     try:
-        for block in open_log(path):
-            blocks.append(block)
+        for item in read(path):
+            items.append(item)
     except LogReadError:
         pass
     except (CommandError, UsageError):
         return None
-    return blocks
-
-
-def _python_can_messages(path):
-    """python-can's reader's frames of ``path`` up to where it stops (the replay before), or None."""
-    from host_tools.canbus.frames import LogReadError
-    from host_tools.canbus.logs import read_log
-    from host_tools.exceptions import CommandError, UsageError
-
-    messages = []
-    try:
-        for msg in read_log(path):
-            messages.append(msg)
-    except LogReadError:
-        pass
-    except (CommandError, UsageError):
-        return None
-    return messages
+    return items
 
 
 def _fed_one_by_one(messages, half):
@@ -105,7 +90,7 @@ def test_the_replay_of_blocks_shows_what_the_frames_one_by_one_showed(bases, cor
     for path in logs:
         if path.suffix == ".npz":
             continue
-        blocks = _blocks(path)
+        blocks = _read_up_to_the_stop(open_log, path)
         if blocks is None:
             continue
         frames = concatenate(blocks)
@@ -113,7 +98,7 @@ def test_the_replay_of_blocks_shows_what_the_frames_one_by_one_showed(bases, cor
         by_block = _fed_by_block(blocks, half)
         assert by_block == _fed_one_by_one(frames.messages(), half), path.name
         compared += len(frames) > 0
-        before = _python_can_messages(path)
+        before = _read_up_to_the_stop(read_log, path)
         if before is not None and len(before) == len(frames):
             try:
                 assert_same(FrameBlock.from_messages(before), frames)

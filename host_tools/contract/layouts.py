@@ -61,6 +61,24 @@ class SignalLayout:
         msb = 8 * (self.start // 8) + 7 - self.start % 8
         return msb, msb + self.length
 
+    def _word(self, width: int) -> tuple[int, int] | None:
+        """(byte offset, lowest bit) of an 8-byte word of a ``width``-byte payload that holds the
+        whole signal (read in the signal's byte order; the lowest bit of the signal in that
+        word's value), or None when none does. Worked out once per width."""
+        plans = self.__dict__.setdefault("_words", {})   # (a frozen dataclass: not a field, not compared)
+        if width not in plans:
+            first_bit, end_bit = self._bit_span()
+            first, last = first_bit // 8, (end_bit - 1) // 8
+            window = 8 * (first // 8)   # the aligned word that holds the signal, if one does
+            if last - window >= 8 or window + 8 > width:
+                window = min(first, width - 8)
+            if window >= 0 and last - window < 8:
+                low = first_bit - 8 * window if self.byte_order == "little_endian" else 8 * (window + 8) - end_bit
+                plans[width] = (window, low)
+            else:
+                plans[width] = None
+        return plans[width]
+
     def raw(self, payloads: np.ndarray) -> np.ndarray:
         """The raw bit field of every row as uint64 (sign and float not yet applied).
 
@@ -76,18 +94,9 @@ class SignalLayout:
         mask = _U64((1 << self.length) - 1) if self.length < 64 else _U64(0xFFFFFFFFFFFFFFFF)
         if len(payloads) == 0:      # a batch left empty by the length and CRC checks (no buffer to view)
             return np.zeros(0, dtype=_U64)
-        width = payloads.shape[1]
-        window = 8 * (first // 8)   # an 8-byte word of each row that holds the whole signal, if one does
-        if last - window >= 8 or window + 8 > width:
-            window = min(first, width - 8)
-        if window >= 0 and last - window < 8 and payloads.flags.c_contiguous:
-            endian = "<" if self.byte_order == "little_endian" else ">"
-            word = np.ndarray((len(payloads),), dtype=f"{endian}u8", buffer=payloads, offset=window,
-                              strides=(width,))
-            if self.byte_order == "little_endian":
-                out = np.right_shift(word, _U64(first_bit - 8 * window), dtype=_U64)
-            else:
-                out = np.right_shift(word, _U64(8 * (window + 8) - end_bit), dtype=_U64)
+        word = self._word_view(payloads, "u8")
+        if word is not None:
+            out = np.right_shift(word, _U64(self._word(payloads.shape[1])[1]), dtype=_U64)
             out &= mask
             return out
         columns = [payloads[:, b].astype(_U64) for b in range(first, last + 1)]
@@ -110,8 +119,48 @@ class SignalLayout:
                 acc >>= _U64(shift)
         return acc & mask
 
+    def _word_view(self, payloads: np.ndarray, kind: str) -> np.ndarray | None:
+        """The 8-byte word of every row that holds the signal (``_word``), a strided view of
+        ``payloads`` as ``kind`` ("u8" or "i8") in the signal's byte order; None when none does."""
+        plan = self._word(payloads.shape[1])
+        if plan is None or not len(payloads) or not payloads.flags.c_contiguous:
+            return None
+        endian = "<" if self.byte_order == "little_endian" else ">"
+        return np.ndarray((len(payloads),), dtype=endian + kind, buffer=payloads, offset=plan[0],
+                          strides=(payloads.shape[1],))
+
+    def _integers(self, payloads: np.ndarray) -> np.ndarray | None:
+        """The signal of every row as int64, sign applied, in one new array, for an integer
+        signal of fewer than 64 bits that an 8-byte word holds (else None): shifted to the top
+        of the word and back (arithmetic shift: the sign comes with it), or shifted down and
+        masked; one pass where the signal starts or ends at the word's edge."""
+        if self.is_float or self.length == 64:
+            return None
+        word = self._word_view(payloads, "i8" if self.is_signed else "u8")
+        if word is None:
+            return None
+        low = self._word(payloads.shape[1])[1]
+        above = 64 - low - self.length    # bits of the word above the signal
+        if self.is_signed:
+            if not above:
+                return np.right_shift(word, low, dtype=np.int64)
+            out = np.left_shift(word.view(word.dtype.byteorder + "u8"), _U64(above), dtype=_U64).view(np.int64)
+            out >>= 64 - self.length
+            return out
+        if not above:
+            out = np.right_shift(word, _U64(low), dtype=_U64)
+        elif not low:
+            out = np.bitwise_and(word, _U64((1 << self.length) - 1), dtype=_U64)
+        else:
+            out = np.right_shift(word, _U64(low), dtype=_U64)
+            out &= _U64((1 << self.length) - 1)
+        return out.view(np.int64)   # below 2**length: the same value as int64
+
     def decode(self, payloads: np.ndarray) -> np.ndarray:
         """Physical values of every row, as cantools' decode(decode_choices=False) gives them."""
+        value = self._integers(payloads)
+        if value is not None:
+            return self._scaled(value)
         raw = self.raw(payloads)   # a new array: worked in place below (the same values, fewer copies)
         if self.is_float:
             if self.length == 32:
@@ -128,6 +177,10 @@ class SignalLayout:
                 sign = np.int64(1 << (self.length - 1))
                 value ^= sign
                 value -= sign
+        return self._scaled(value)
+
+    def _scaled(self, value: np.ndarray) -> np.ndarray:
+        """``value`` (raw, sign applied; a new array, worked in place) scaled by cantools' rule."""
         if self.scaling == "identity":
             return value
         if self.scaling == "integer":
@@ -157,7 +210,8 @@ class SignalLayout:
         else:
             scaled = value.astype(np.float64)
         scaled *= self.scale
-        scaled += self.offset
+        if self.offset or self.is_float or not self.scale > 0:   # (+ 0.0 changes only a -0.0: none here)
+            scaled += self.offset
         return scaled
 
 
@@ -184,13 +238,16 @@ class MessageLayout:
                 return s
         raise KeyError(f"{self.name} has no signal {name}")
 
-    def decode(self, payloads: np.ndarray, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
-        """Decode an ``(n, length)`` uint8 array: {signal name: (n,) array}, all signals or ``names``."""
+    def decode(self, payloads: np.ndarray, names: tuple[str, ...] | None = None,
+               decoded: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Decode an ``(n, length)`` uint8 array: {signal name: (n,) array}, all signals or ``names``
+        (those in ``decoded``, already decoded from these payloads, taken from there)."""
         payloads = np.asarray(payloads, dtype=np.uint8)
         if payloads.ndim != 2 or payloads.shape[1] != self.length:
             raise ValueError(f"{self.name}: payloads must be (n, {self.length}), not {payloads.shape}")
         wanted = self.signals if names is None else tuple(self.signal(n) for n in names)
-        return {s.name: s.decode(payloads) for s in wanted}
+        decoded = decoded or {}
+        return {s.name: decoded[s.name] if s.name in decoded else s.decode(payloads) for s in wanted}
 
     def decode_rows(self, payloads: np.ndarray, choices: dict[str, dict]) -> list[dict]:
         """One dict per row, as cantools' ``Message.decode(data, decode_choices=True)`` gives

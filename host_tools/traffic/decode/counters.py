@@ -66,6 +66,41 @@ def full_counters(low: np.ndarray, modulus: int, previous_full: int | None,
     return raise_to_bound(full, np.where(has_previous, previous_sync - SYNC_WINDOW_SAMPLES, NO_SYNC), modulus)
 
 
+def consecutive_full_counters(low: np.ndarray, modulus: int, floor: int, sync_counter: np.ndarray,
+                              between: np.ndarray) -> np.ndarray | None:
+    """The full counters ``LogDecoder._place`` gives the usual frames, worked out on the syncs
+    instead of frame by frame; None when the frames are not such (then the general way).
+
+    The usual frames: each Counter the one before + 1 (mod ``modulus``), every frame between
+    two syncs of ``sync_counter`` close enough to place it for certain (``between_close_syncs``;
+    ``between``: the frames before the first sync, between each two, after the last), and the
+    first one newer than ``floor``. Such frames are all kept (between close syncs, a stale
+    Counter does not drop a frame). Their counters are ``f + arange(n)`` (``f``: the first
+    frame's, as ``full_counters`` resolves it) exactly when, for each two syncs (counters p, q)
+    with frames between them, those frames lie in ``[p - W, q + W]``: each is then the one
+    counter with its low bits in ``(q + W - modulus, q + W]`` (``full_counters``' resolution),
+    none below ``p - W`` (nothing to raise), each newer than the one before.
+    """
+    n = low.size
+    if n == 0:
+        return None
+    steps = np.subtract(low[1:], low[:-1])
+    if not (counter_mod(steps, modulus, in_place=True) == 1).all():
+        return None
+    used = between > 0   # (between[k]: the frames after sync k - 1 and before sync k)
+    previous = np.concatenate([[NO_SYNC], sync_counter])[used]
+    following = np.concatenate([sync_counter, [NO_SYNC]])[used]
+    if not between_close_syncs(previous, following, modulus).all():
+        return None
+    upper = following + SYNC_WINDOW_SAMPLES
+    count = between[used]
+    first_full = int(upper[0]) - (int(upper[0]) - int(low[0])) % modulus
+    first = first_full + (np.cumsum(count) - count)   # the first frame's counter between each two syncs
+    if not ((first >= previous - SYNC_WINDOW_SAMPLES) & (first + count - 1 <= upper)).all() or first_full <= floor:
+        return None
+    return np.arange(first_full, first_full + n, dtype=np.int64)
+
+
 def not_stale(low: np.ndarray, modulus: int, previous_low: int | None) -> np.ndarray:
     """Bool mask of the frames to keep: a Counter at most ``SYNC_WINDOW_SAMPLES`` behind
     the last kept one (mod ``modulus``) is an old frame sent again, not a turn ahead."""

@@ -60,6 +60,7 @@ from host_tools.traffic.decode.counters import (
     NO_SYNC,
     SYNC_WINDOW_SAMPLES,
     between_close_syncs,
+    consecutive_full_counters,
     full_counters,
     not_stale,
     outside_sync_window,
@@ -296,6 +297,7 @@ class LogDecoder:
         if extended.any():
             keys = keys.copy()
             keys[extended] |= np.uint32(EXTENDED_KEY)
+        frames = _ChunkFrames(block, index)
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
         carried: dict[str, int] = {}    # rows in front of a message's table that an earlier chunk held back
@@ -306,7 +308,7 @@ class LogDecoder:
                 self.summary.unknown[frame_id] = self.summary.unknown.get(frame_id, 0) + len(rows)
                 continue
             good[layout.name], bad_crc_index[layout.name], carried[layout.name] = self._check_and_decode(
-                layout, index[rows], block.timestamp_s[rows], block.length[rows], np.take(block.payload, rows, axis=0))
+                layout, frames, rows)
         self._imu(good, bad_crc_index)
         for name, table in good.items():
             if self.keep_imu_messages or name not in IMU_MESSAGES:
@@ -315,45 +317,60 @@ class LogDecoder:
                 for signal in self.by_name[name].signals:
                     self.spool.append(f"msg.{name}.{signal.name}", table[signal.name][rows])
 
-    def _check_and_decode(self, layout: MessageLayout, index: np.ndarray, times: np.ndarray, lengths: np.ndarray,
-                          payload: np.ndarray):
-        """The E2E checks of one message's frames of a chunk; the table of the frames kept, behind
-        those an earlier chunk held back (``carry``), their number, and the CRC-failed frame indices."""
+    def _check_and_decode(self, layout: MessageLayout, frames: _ChunkFrames, rows: np.ndarray):
+        """The E2E checks of one message's frames of a chunk (at ``rows`` of ``frames``); the table
+        of the frames kept, behind those an earlier chunk held back (``carry``), their number, and
+        the CRC-failed frame indices.
+
+        The frames are gathered once, into arrays with room in front for the held-back ones; the
+        checks look at this chunk's rows of them. Only when a check drops a frame (rare) are the
+        rows kept gathered again.
+        """
         counts = self.summary.integrity[layout.name]
-        counts.frames += len(index)
-        right_length = lengths == layout.length
-        counts.length_errors += int(np.count_nonzero(~right_length))
+        counts.frames += len(rows)
         state = self.state[layout.name]
+        right_length = frames.right_length(rows, layout.length)
+        if right_length is not None:   # some frame of the wrong length: excluded before everything else
+            counts.length_errors += int(np.count_nonzero(~right_length))
+            self._count_backward(state, frames.block.timestamp_s[rows])
+            rows = rows[right_length]
+        held = self.carry.pop(layout.name, None)
+        payloads, index, times = frames.gather(rows, layout.length, held)
+        carried = 0 if held is None else len(held[1])
+        if right_length is None:
+            self._count_backward(state, times[carried:])
+        new_payloads, new_index = payloads[carried:], index[carried:]
+        valid = batch_crc_ok(layout.frame_id, new_payloads)
+        counts.crc_errors += len(valid) - int(np.count_nonzero(valid))
+        bad_index = new_index[~valid]
+        if self.allowed[layout.name]:
+            in_range = rows_within_tables(layout, new_payloads, self.allowed[layout.name])
+            counts.range_errors += int(np.count_nonzero(valid & ~in_range))   # passed the CRC by chance: corrupt
+            valid &= in_range
+        counter_signal = layout.signal("Counter")
+        counter = counter_signal.decode(payloads)   # held-back rows too: the table's Counter when all are kept
+        valid_counter = _rows_of(valid, counter[carried:])[0]
+        check = check_counters(valid_counter, 1 << counter_signal.length, previous=state.last_counter)
+        repeated = check.repeated
+        if valid_counter.size:
+            state.last_counter = int(valid_counter[-1])
+        counts.counter_errors += int(np.count_nonzero(check.errors))
+        counts.repeated += int(np.count_nonzero(repeated))
+        keep = valid
+        if repeated.any():
+            keep = valid.copy()
+            keep[np.flatnonzero(valid)[repeated]] = False
+        counts.kept += int(np.count_nonzero(keep))
+        if keep.all():
+            return _decoded(layout, payloads, index, times, {"Counter": counter}), bad_index, carried
+        payloads, index, times = frames.gather(rows[keep], layout.length, held)   # (the rare chunk: again)
+        return _decoded(layout, payloads, index, times), bad_index, carried
+
+    def _count_backward(self, state: _MessageState, times: np.ndarray) -> None:
+        """Count the frames of one message whose timestamp is before the one before it."""
         if times.size:
             self.summary.backward_steps += int(times[0] < state.last_time_s) + int(np.count_nonzero(times[1:] < times[:-1]))
             state.last_time_s = float(times[-1])
-        index, times, payload = _rows_of(right_length, index, times, payload)
-        payloads = (np.ascontiguousarray(payload[:, : layout.length]) if payload.shape[1] >= layout.length
-                    else np.empty((0, layout.length), np.uint8))
-        crc_good = batch_crc_ok(layout.frame_id, payloads)
-        counts.crc_errors += int(np.count_nonzero(~crc_good))
-        bad_index = index[~crc_good]
-        payloads, index, times = _rows_of(crc_good, payloads, index, times)
-        in_range = rows_within_tables(layout, payloads, self.allowed[layout.name])
-        if not in_range.all():   # passed the CRC by chance: corrupt all the same (never in the timeline)
-            counts.range_errors += int(np.count_nonzero(~in_range))
-            payloads, index, times = payloads[in_range], index[in_range], times[in_range]
-        counter_signal = layout.signal("Counter")
-        counter = counter_signal.decode(payloads)
-        modulus = 1 << counter_signal.length
-        check = check_counters(counter, modulus, previous=state.last_counter)
-        repeated = check.repeated
-        if counter.size:
-            state.last_counter = int(counter[-1])
-        counts.counter_errors += int(np.count_nonzero(check.errors))
-        counts.repeated += int(np.count_nonzero(repeated))
-        keep = ~repeated
-        counts.kept += int(np.count_nonzero(keep))
-        payloads, times, index = _rows_of(keep, payloads, times, index)
-        held = self.carry.pop(layout.name, None)
-        if held is not None:
-            payloads, index, times = (np.concatenate(pair) for pair in zip(held, (payloads, index, times)))
-        return _decoded(layout, payloads, index, times), bad_index, 0 if held is None else len(held[1])
 
     def _imu(self, good: dict[str, dict[str, np.ndarray]], bad_crc_index: dict[str, np.ndarray],
              final: bool = False) -> None:
@@ -387,12 +404,8 @@ class LogDecoder:
                                   bad_crc_index.get(name, np.empty(0, np.int64))])
             if table is None:
                 continue
-            # the frames (in index order) between each two known syncs: previous_sync is the latest before
-            # each frame (-1: none); the bounds are those syncs' counters (NO_SYNC: none)
+            # the number of frames (in index order) before the first known sync, between each two, after the last
             between = np.diff(np.searchsorted(table["_index"], known_index), prepend=0, append=table["_index"].size)
-            previous_sync = np.repeat(np.arange(-1, known_index.size), between)
-            bounds = (np.repeat(np.concatenate([[NO_SYNC], known_counter]), between),
-                      np.repeat(np.concatenate([known_counter, [NO_SYNC]]), between), previous_sync)
             if not final and between[-1] <= CHUNK_FRAMES:
                 # frames after the last ImuSync wait for the next one, which bounds them from above
                 # (up to a chunk of them, whatever the chunk they came in: no sync for longer is continuity)
@@ -402,14 +415,14 @@ class LogDecoder:
                     self.carry[name] = (table["_payload"][n:], table["_index"][n:], table["time_s"][n:])
                     self.carry_bad[name] = bad[bad > last]
                     table, bad = {k: v[:n] for k, v in table.items()}, bad[bad <= last]
-                    bounds = tuple(b[:n] for b in bounds)
+                    between = np.append(between[:-1], 0)
             if table["_index"].size == 0:
                 continue
             if not known_counter.size:
                 self._warn_once("no ImuSync before the IMU frames: the sample counter is unwrapped by "
                                 "continuity only")
             state = self.state[name]
-            full, table = self._place(table, state, bounds)
+            full, table = self._place(table, state, (known_counter, between))
             if bad.size:
                 # a CRC-failed frame most likely held the sample after the kept frame before it
                 before = np.searchsorted(table["_index"], bad) - 1
@@ -422,8 +435,10 @@ class LogDecoder:
         self._advance_sync(sync_counter)
         self._emit(self.imu.take(final=final))
 
-    def _place(self, table: dict[str, np.ndarray], state: _MessageState, bounds):
-        """Full sample counters of one message's frames (``full_counters``) and the frames kept.
+    def _place(self, table: dict[str, np.ndarray], state: _MessageState, syncs: tuple[np.ndarray, np.ndarray]):
+        """Full sample counters of one message's frames (``full_counters``) and the frames kept;
+        ``syncs``: the counters of the known syncs, and the number of frames before the first,
+        between each two and after the last.
 
         A stale frame (an old frame sent again) is dropped: between two ImuSync close enough
         to place it for certain, by its placement (outside the syncs' window ``[previous -
@@ -434,12 +449,21 @@ class LogDecoder:
         without the dropped frames keeps the continuity right.
         """
         low = table["Counter"].astype(np.int64, copy=False)
-        previous, following, _ = bounds
         modulus = self.imu.counter_modulus
+        floor = -1 if state.last_full is None else state.last_full
+        known_counter, between = syncs
+        full = consecutive_full_counters(low, modulus, floor, known_counter, between)
+        if full is not None:   # the usual frames: nothing stale, nothing dropped (the same as below)
+            return full, table
+        # each frame's bounds: the counters of the known syncs before and after it (NO_SYNC: none),
+        # and which sync precedes it (-1: none)
+        bounds = (np.repeat(np.concatenate([[NO_SYNC], known_counter]), between),
+                  np.repeat(np.concatenate([known_counter, [NO_SYNC]]), between),
+                  np.repeat(np.arange(-1, known_counter.size), between))
+        previous, following, _ = bounds
         keep = not_stale(low, modulus, state.last_low)
         if not keep.all():
             keep |= between_close_syncs(previous, following, modulus)
-        floor = -1 if state.last_full is None else state.last_full
         full = self._placed(keep, low, state, bounds)
         last = keep.size - 1 - int(np.argmax(keep[::-1]))   # the last frame kept
         if full.size and not _within_last_window(int(full[-1]), previous[last], following[last], modulus):
@@ -604,12 +628,64 @@ def _rows_by_key(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
             for k in np.argsort(order[first], kind="stable").tolist()]
 
 
-def _decoded(layout: MessageLayout, payloads: np.ndarray, index: np.ndarray, times: np.ndarray):
+def _decoded(layout: MessageLayout, payloads: np.ndarray, index: np.ndarray, times: np.ndarray,
+             decoded: dict[str, np.ndarray] | None = None):
     """{signal: values} of one message's intact frames, with their ``time_s``, frame ``_index``
-    and ``_payload``."""
-    table = layout.decode(payloads)
+    and ``_payload`` (the signals in ``decoded`` as they are there)."""
+    table = layout.decode(payloads, decoded=decoded)
     table["time_s"], table["_index"], table["_payload"] = times, index, payloads
     return table
+
+
+class _ChunkFrames:
+    """The frames of one chunk, gathered message by message (``gather``)."""
+
+    def __init__(self, block: FrameBlock, index: np.ndarray):
+        self.block, self.index = block, index
+        n = len(index)
+        self.first_index = int(index[0]) if n else 0
+        # frame indices increase: consecutive ones are the first + the row (an addition, no gather)
+        self.consecutive = n == 0 or int(index[-1]) - self.first_index == n - 1
+        self.length = int(block.length[0]) if n and block.length.min() == block.length.max() else None
+        self._items: dict[int, np.ndarray] = {}
+
+    def right_length(self, rows: np.ndarray, length: int) -> np.ndarray | None:
+        """None when every frame at ``rows`` is ``length`` bytes long, else the bool mask of those that are."""
+        if self.length == length:
+            return None
+        right = self.block.length[rows] == length
+        return None if right.all() else right
+
+    def gather(self, rows: np.ndarray, length: int, held: tuple[np.ndarray, np.ndarray, np.ndarray] | None):
+        """(payloads (first ``length`` bytes, C-contiguous), frame indices, times) of the frames at
+        ``rows``, behind the ``held`` ones (the same three), each gathered into one new array."""
+        h = 0 if held is None else len(held[1])
+        payloads = np.empty((h + len(rows), length), np.uint8)
+        index, times = np.empty(h + len(rows), np.int64), np.empty(h + len(rows), np.float64)
+        if h:
+            payloads[:h], index[:h], times[:h] = held
+        if len(rows):   # (mode "clip": no copy of out made for the bounds check; rows are in bounds)
+            items, into = self._payload_items(length), payloads.view(f"V{length}")[h:, 0]
+            if items.strides[0] == length:
+                np.take(items, rows, out=into, mode="clip")
+            else:   # (np.take would copy the whole strided source first)
+                into[...] = items[rows]
+            if self.consecutive:
+                np.add(rows, self.first_index, out=index[h:])
+            else:
+                np.take(self.index, rows, out=index[h:], mode="clip")
+            np.take(self.block.timestamp_s, rows, out=times[h:], mode="clip")
+        return payloads, index, times
+
+    def _payload_items(self, length: int) -> np.ndarray:
+        """Each frame's first ``length`` payload bytes as one item (a view, 1-D, of ``np.void``)."""
+        items = self._items.get(length)
+        if items is None:
+            part = self.block.payload[:, :length]
+            if part.strides[1] != 1:
+                part = np.ascontiguousarray(part)
+            items = self._items[length] = part.view(f"V{length}")[:, 0]
+        return items
 
 
 def _newer_than_before(full: np.ndarray, floor: int) -> np.ndarray | None:

@@ -35,9 +35,12 @@ object chain, checked for all objects at once; the fields are then gathered with
 array indexing (a run of objects of one size and kind, python-can's writer with frames
 of one kind, as a strided view of the data, no search and no copy). Where the check
 fails (a payload that happens to hold ``LOBJ``, an odd object), the chain is walked
-object by object with python-can's rules. Three stages run on threads of their own
-(``canbus.prefetch``): the file and zlib, the object stream, and the caller (the
-decoder); zlib and numpy release the GIL, so on two cores they overlap.
+object by object with python-can's rules. The file and zlib run on a thread of their
+own (``canbus.prefetch``), a few containers ahead; the object stream is parsed in the
+caller's thread (the decoder's). zlib releases the GIL, so on two cores it runs beside
+the parse and the decoder. (The parse on a third thread was slower: it and the decoder
+contend for the GIL and two cores, 0.142 against 0.124 s median for a 10-minute log,
+session 5, ``/tmp/s5/ab.sh``.)
 
 Damage (issue 16): a container zlib rejects, or whose object chain breaks, is skipped
 and recorded in ``damaged`` (the reader finds the first whole object of the next
@@ -66,7 +69,8 @@ from host_tools.canbus.prefetch import prefetch
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
 OBJ_HEADER_BASE = struct.Struct("<4sHHLL")             # signature, header size, version, size, type
-LOG_CONTAINER = 10
+LOG_CONTAINER = struct.Struct("<H6xL4x")               # python-can's: compression method, uncompressed size
+LOG_CONTAINER_TYPE = 10
 CAN_MESSAGE, CAN_ERROR_EXT, CAN_MESSAGE2, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64 = 1, 73, 86, 100, 101
 NO_COMPRESSION, ZLIB_DEFLATE = 0, 2
 CAN_MSG_EXT = 0x80000000
@@ -76,9 +80,9 @@ RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MES
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together (the first groups smaller: see _blocks)
 FIRST_GROUP_BYTES = 1 << 20
 CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
-BLOCK_QUEUE = 2             # blocks parsed ahead of the caller
 _DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
+MAX_SIZE_HINT = 16 << 20    # a larger stated container size (a damaged field) is not allocated up front
 _LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
 
 
@@ -91,10 +95,21 @@ def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
         return 0
 
 
-def inflate(data) -> bytes:
+def inflate(data, size: int = 0) -> bytes:
     """A container's zlib data as python-can reads it, ``zlib.decompressobj().decompress(data)``
     (as far as the data goes when it is cut short), by zlib-ng: the same output and errors
-    (zlib_ng.error, with zlib's text), about 1.5x faster."""
+    (zlib_ng.error, with zlib's text), about 1.5x faster.
+
+    ``size``: the container's stated uncompressed size. A whole stream is inflated by one
+    ``decompress`` into a buffer of that size (the same bytes: both stop at the stream's end;
+    10 % faster than letting the output buffer grow, measured on python-can's 128 KiB
+    containers); a stream ``decompress`` refuses (cut short, damaged) is inflated again as
+    python-can does, so its partial output and its errors stay python-can's."""
+    if 0 < size <= MAX_SIZE_HINT:
+        try:
+            return zlib_ng.decompress(data, 15, size)
+        except zlib_ng.error:
+            pass
     return zlib_ng.decompressobj().decompress(data)
 
 
@@ -115,8 +130,7 @@ class BlfBlocks:
     """Iterate a .blf file as FrameBlocks (see the module docstring).
 
     ``follow``: wait for a file still being written (``Follow``); ``damaged``: the
-    skipped stretches, filled while iterating; ``frames``: frames parsed so far (the
-    parse runs up to ``BLOCK_QUEUE`` blocks ahead of the caller).
+    skipped stretches, filled while iterating; ``frames``: frames yielded so far.
     """
 
     def __init__(self, path: str | Path, follow: Follow | None = None, group_bytes: int = GROUP_BYTES):
@@ -134,8 +148,8 @@ class BlfBlocks:
         self._pending_bytes = 0
 
     def __iter__(self) -> Iterator[FrameBlock]:
-        # three stages on their own threads: the file and zlib, the object stream, the caller
-        return prefetch(self._blocks(), BLOCK_QUEUE)
+        # the file and zlib on a thread of their own; the object stream in the caller's thread
+        return self._blocks()
 
     # -- the object stream: containers' data to FrameBlocks -------------------------
     def _blocks(self) -> Iterator[FrameBlock]:
@@ -202,7 +216,7 @@ class BlfBlocks:
                 cut = len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4
                 if cut and (yield from self._wait()):
                     continue
-                if obj_type == LOG_CONTAINER:
+                if obj_type == LOG_CONTAINER_TYPE:
                     yield from self._container(pos, body, cut)
                 if cut:
                     yield _CUT, pos, f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
@@ -246,7 +260,7 @@ class BlfBlocks:
                 if at + OBJ_HEADER_BASE.size > len(data):
                     break
                 _, header_size, version, obj_size, obj_type = OBJ_HEADER_BASE.unpack_from(data, at)
-                if obj_type == LOG_CONTAINER and header_size == OBJ_HEADER_BASE.size and obj_size >= 32:
+                if obj_type == LOG_CONTAINER_TYPE and header_size == OBJ_HEADER_BASE.size and obj_size >= 32:
                     return offset + at
                 at = data.find(b"LOBJ", at + 1)
             keep = min(len(data), OBJ_HEADER_BASE.size + 3)
@@ -264,13 +278,13 @@ class BlfBlocks:
             if not cut:
                 yield "container", pos, f"BLF container at byte {pos}: {len(body)}-byte container header"
             return
-        method = int.from_bytes(body[:2], "little")
-        data = memoryview(body)[16:]
+        method, size = LOG_CONTAINER.unpack_from(body)
+        data = memoryview(body)[LOG_CONTAINER.size:]
         if method == NO_COMPRESSION:
             yield _DATA, pos, data
         elif method == ZLIB_DEFLATE:
             try:
-                yield _DATA, pos, inflate(data)
+                yield _DATA, pos, inflate(data, size)
             except zlib_ng.error as exc:
                 yield "container", pos, f"BLF container at byte {pos}: zlib: {exc}"
         # else python-can warns "Unknown compression method" and skips it

@@ -296,18 +296,21 @@ def _zlib_outcome(decompress, error, data):
 @settings(max_examples=300, deadline=None)
 @given(raw=st.binary(max_size=3000), level=st.sampled_from([0, 1, 6, 9]),
        flips=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 7)), max_size=3),
-       cut=st.one_of(st.none(), st.floats(0.0, 1.0)), garbage=st.binary(max_size=8))
-def test_containers_inflate_as_python_cans_zlib_inflates_them(raw, level, flips, cut, garbage):
+       cut=st.one_of(st.none(), st.floats(0.0, 1.0)), garbage=st.binary(max_size=8),
+       stated=st.one_of(st.none(), st.integers(0, 20000), st.just(2**32 - 1)))
+def test_containers_inflate_as_python_cans_zlib_inflates_them(raw, level, flips, cut, garbage, stated):
     """blf_blocks.inflate (zlib-ng) gives what python-can's ``zlib.decompressobj().decompress``
     gives, on whole, bit-flipped, cut and garbage-followed streams: the same bytes, or an error
-    with the same text (so a damaged container is skipped exactly where python-can fails)."""
+    with the same text (so a damaged container is skipped exactly where python-can fails),
+    whatever uncompressed size the container states (the true one: None; a wrong or damaged one)."""
     from host_tools.canbus.blf_blocks import inflate, zlib_ng
 
     data = bytearray(zlib.compress(raw * 3, level))
     for at, bit in flips:
         data[at % len(data)] ^= 1 << bit
     data = bytes(data[: int(len(data) * cut)] if cut is not None else data) + garbage
-    assert _zlib_outcome(inflate, zlib_ng.error, data) == \
+    size = len(raw) * 3 if stated is None else stated
+    assert _zlib_outcome(lambda d: inflate(d, size), zlib_ng.error, data) == \
         _zlib_outcome(lambda d: zlib.decompressobj().decompress(d), zlib.error, data)
 
 

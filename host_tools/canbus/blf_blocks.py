@@ -77,11 +77,13 @@ CAN_MSG_EXT = 0x80000000
 CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)  # python-can util
 # record size after the object headers, per type (python-can's CAN_MSG_STRUCT and friends)
 RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
+CLASSIC_RECORDS = (CAN_MESSAGE, CAN_MESSAGE2, CAN_ERROR_EXT)   # at most 8 data bytes
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together (the first groups smaller: see _blocks)
 FIRST_GROUP_BYTES = 1 << 20
 CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
 _DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
+SLICE_ROWS = 16384          # records parsed together (see _records): 768 KiB of CAN_MESSAGE objects
 MAX_SIZE_HINT = 16 << 20    # a larger stated container size (a damaged field) is not allocated up front
 _LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
 
@@ -320,8 +322,10 @@ class BlfBlocks:
                 self._pending_bytes = sum(map(len, rest))
                 yield from self._flush()
             return
+        block = _stream_records(arr, offsets, ends, self._start_s, run)
         self._tail = buf[stop:]
-        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s, run))
+        del parts, buf, arr, offsets   # (the block is a copy) freed before the caller works on it, which reuses them
+        yield from self._emit(block)
 
     def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:
         if len(block):
@@ -506,32 +510,67 @@ def _records(rows: np.ndarray, o: np.ndarray, obj_type: int, version: int, obj_s
              start_s: float) -> FrameBlock:
     """The FrameBlock of CAN objects of one type and header version whose bytes start each row
     of ``rows``; ``o``: their offsets in the stream, ``obj_size`` and ``header_size``: their
-    header fields (arrays or one value for all)."""
+    header fields (arrays or one value for all).
+
+    ``SLICE_ROWS`` records at a time, each slice's fields written into the block's arrays:
+    every field is a pass over the records' bytes, and a slice's bytes stay in the core's
+    cache for all of them."""
+    m, d = len(rows), (32 if version == 1 else 40)
+    timestamp_s, can_id, flags = np.empty(m, np.float64), np.empty(m, np.uint32), np.empty(m, np.uint8)
+    dlc, length = np.empty(m, np.int64), np.empty(m, np.int64)
+    # classic data (at most 8 bytes, nearly always some frame's 8) filled in the same pass, FD's after it
+    payload = np.empty((m, 8), np.uint8) if obj_type in CLASSIC_RECORDS else None
+    data_of_slices = []
+    for i in range(0, m, SLICE_ROWS):
+        part = slice(i, i + SLICE_ROWS)
+        _timestamps(rows[part], start_s, timestamp_s[part])
+        f_id, data, avail = _record_fields(obj_type, rows[part, d:], o[part], d, _part(obj_size, part),
+                                           _part(header_size, part), ends, flags[part], dlc[part], length[part])
+        np.bitwise_and(f_id, np.uint32(0x1FFFFFFF), out=can_id[part])
+        flags[part] |= (f_id >> 31).astype(np.uint8) * EXTENDED     # bit 31: an extended ID (CAN_MSG_EXT)
+        if payload is not None:
+            _fill_payload(payload[part], data, length[part], avail)
+        else:
+            data_of_slices.append((part, data, avail))
+    width = int(length.max()) if m else 0    # the payload is as wide as the longest data
+    if payload is None:
+        payload = np.empty((m, width), np.uint8)
+        for part, data, avail in data_of_slices:
+            _fill_payload(payload[part], data, length[part], avail)
+    elif width < 8:
+        payload = np.ascontiguousarray(payload[:, :width])
+    return FrameBlock(timestamp_s, can_id, flags, dlc, length, payload)
+
+
+def _part(values, part: slice):
+    """``values[part]``, or ``values`` when it is one value for all rows."""
+    return values if np.ndim(values) == 0 else values[part]
+
+
+def _timestamps(rows: np.ndarray, start_s: float, out: np.ndarray) -> None:
+    """``out``: the objects' times, python-can's: the integer timestamp times 1e-5 s (flags == 1)
+    or 1e-9 s (exact below 2**53, by ``Decimal`` above), plus the file's start time."""
     ts = _field(rows, 24, "<u8")
     ten_us = _field(rows, 16, "<u4") == 1
-    rel = ts.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
-    for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
-        rel[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
-    d = 32 if version == 1 else 40
-    f_id, f_flags, dlc, length, data, avail = _record_fields(obj_type, rows[:, d:], o, d, obj_size, header_size, ends)
-    can_id, flags = np.asarray(f_id, np.uint32), np.array(f_flags, np.uint8)
-    dlc, length = np.asarray(dlc, np.int64), np.asarray(length, np.int64)
-    flags |= ((can_id & np.uint32(CAN_MSG_EXT)) != 0).view(np.uint8) * EXTENDED
-    return FrameBlock(rel + start_s, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, _payload(data, length, avail))
+    np.divide(ts, np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9, out=out)
+    if len(ts) and int(ts.max()) >= EXACT_FLOAT_LIMIT:
+        for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
+            out[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
+    out += start_s
 
 
-def _payload(data: np.ndarray, length: np.ndarray, avail: np.ndarray) -> np.ndarray:
-    """(m, the longest ``length``) bytes: row i's first min(avail, length) bytes of ``data``, zeros after."""
-    width = int(length.max()) if length.size else 0
-    avail = np.minimum(avail, length)
-    have = min(data.shape[1], width)
-    if have == width and (avail.size == 0 or avail.min() >= width):
+def _fill_payload(out: np.ndarray, data: np.ndarray, length: np.ndarray, avail: np.ndarray) -> None:
+    """``out`` (m, w): row i's first min(avail, length) bytes of ``data`` (at least w wide), zeros after."""
+    width = out.shape[1]
+    if avail is not length:
+        avail = np.minimum(avail, length)
+    if avail.size == 0 or avail.min() >= width:
         if width == 8:    # copied as one 8-byte word a row: twice as fast as byte by byte
-            return np.ascontiguousarray(data[:, :8].view("<u8")).view(np.uint8)
-        return np.ascontiguousarray(data[:, :width])
-    out = np.zeros((len(data), width), np.uint8)
-    out[:, :have] = np.where(np.arange(have) < avail[:, None], data[:, :have], 0)
-    return out
+            out.view("<u8")[:, 0] = data[:, :8].view("<u8")[:, 0]
+        else:
+            out[:] = data[:, :width]
+    else:
+        out[:] = np.where(np.arange(width) < avail[:, None], data[:, :width], 0)
 
 
 def _fd_dlc(code: np.ndarray) -> np.ndarray:
@@ -540,42 +579,50 @@ def _fd_dlc(code: np.ndarray) -> np.ndarray:
     return np.where(code <= 15, CAN_FD_DLC[np.minimum(code, 15)], 64)
 
 
-def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: int, obj_size: np.ndarray,
-                   header_size: np.ndarray, ends: np.ndarray):
-    """(ID, flags, dlc, length, data bytes, bytes of them from the file) of records of one type.
+def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: int, obj_size, header_size,
+                   ends: np.ndarray, flags: np.ndarray, dlc: np.ndarray, length: np.ndarray):
+    """(ID, data bytes, bytes of them from the file) of records of one type; their flags, dlc and
+    data length written into ``flags``, ``dlc`` and ``length``.
 
     ``rec``: rows starting at the record (``headers`` bytes into each object); ``obj_at``,
     ``obj_size``, ``header_size``: each object's offset in the stream, size and header size
     field; ``ends``: where each container's data ends in the stream."""
     if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):        # channel H, flags B, dlc B, id L, data 8s
-        bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1").astype(np.int64)
-        remote = bus_flags >> 7
-        flags = remote * REMOTE | (~bus_flags & 1) * RX
-        length = np.minimum(code, 8)
-        if remote.any():
-            length[remote.view(bool)] = 0
-        return _field(rec, 4, "<u4"), flags, code, length, rec[:, 8:16], length
+        bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1")
+        np.right_shift(bus_flags, 7, out=flags)         # 0x80: remote
+        flags *= REMOTE
+        flags |= (~bus_flags & 1) * RX                  # 0x01: sent
+        dlc[:] = code
+        np.minimum(code, 8, out=length)
+        if len(rec) and int(bus_flags.max()) >= 0x80:
+            length[bus_flags >= 0x80] = 0
+        return _field(rec, 4, "<u4"), rec[:, 8:16], length
     if obj_type == CAN_ERROR_EXT:                       # channel H, length H, flags L, ecc B, pos B, dlc B, x,
-        code = _field(rec, 10, "u1").astype(np.int64)  # frame length L, id L, ext flags H, 2x, data 8s
-        length = np.minimum(code, 8)
-        return _field(rec, 16, "<u4"), np.full(len(rec), ERROR | RX), code, length, rec[:, 24:32], length
+        code = _field(rec, 10, "u1")                    # frame length L, id L, ext flags H, 2x, data 8s
+        flags[:] = ERROR | RX
+        dlc[:] = code
+        np.minimum(code, 8, out=length)
+        return _field(rec, 16, "<u4"), rec[:, 24:32], length
     if obj_type == CAN_FD_MESSAGE:                      # channel H, flags B, dlc B, id L, frame length L,
         bus_flags, fd_flags = _field(rec, 2, "u1"), _field(rec, 13, "u1")  # bit count B, FD flags B, valid B,
         remote = (bus_flags & 0x80) != 0                                   # 5x, data 64s
-        flags = (np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX) | np.where(fd_flags & 1, FD, 0)
-                 | np.where(fd_flags & 2, BRS, 0) | np.where(fd_flags & 4, ESI, 0))
-        length = np.where(remote, 0, np.minimum(_field(rec, 14, "u1"), 64))
-        return _field(rec, 4, "<u4"), flags, _fd_dlc(_field(rec, 3, "u1")), length, rec[:, 20:84], length
+        flags[:] = (np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX) | np.where(fd_flags & 1, FD, 0)
+                    | np.where(fd_flags & 2, BRS, 0) | np.where(fd_flags & 4, ESI, 0))
+        length[:] = np.where(remote, 0, np.minimum(_field(rec, 14, "u1"), 64))
+        dlc[:] = _fd_dlc(_field(rec, 3, "u1"))
+        return _field(rec, 4, "<u4"), rec[:, 20:84], length
     # CAN_FD_MESSAGE_64: channel B, dlc B, valid B, tx count B, id L, frame length L, flags L, 2 bit rates L,
     # 2 time offsets L, bit count H, direction B, ext data offset B, crc L; then the data
     fd_flags, valid = _field(rec, 12, "<u4"), _field(rec, 2, "u1").astype(np.int64)
     remote = (fd_flags & 0x0010) != 0
-    flags = (np.where(remote, REMOTE, 0) | np.where(_field(rec, 34, "u1") != 0, 0, RX)
-             | np.where(fd_flags & 0x1000, FD, 0) | np.where(fd_flags & 0x2000, BRS, 0)
-             | np.where(fd_flags & 0x4000, ESI, 0))
+    flags[:] = (np.where(remote, REMOTE, 0) | np.where(_field(rec, 34, "u1") != 0, 0, RX)
+                | np.where(fd_flags & 0x1000, FD, 0) | np.where(fd_flags & 0x2000, BRS, 0)
+                | np.where(fd_flags & 0x4000, ESI, 0))
     ext_offset = _field(rec, 35, "u1").astype(np.int64)
-    field = np.minimum(valid, np.where(ext_offset != 0, ext_offset, obj_size) - header_size.astype(np.int64) - 40)
+    field = np.minimum(valid, np.where(ext_offset != 0, ext_offset, obj_size) - np.asarray(header_size, np.int64) - 40)
     # python-can slices the data of the container parse that holds the object's end
     container_end = ends[np.minimum(np.searchsorted(ends, obj_at + obj_size), ends.size - 1)]
     avail = np.clip(np.minimum(field, container_end - (obj_at + headers + 40)), 0, None)
-    return _field(rec, 4, "<u4"), flags, _fd_dlc(_field(rec, 1, "u1")), np.where(remote, 0, valid), rec[:, 40:], avail
+    dlc[:] = _fd_dlc(_field(rec, 1, "u1"))
+    length[:] = np.where(remote, 0, valid)
+    return _field(rec, 4, "<u4"), rec[:, 40:], avail

@@ -5,7 +5,7 @@ import can
 import numpy as np
 from hypothesis import strategies as st
 
-from host_tools.canbus.frames import FrameBlock
+from host_tools.canbus.frames import MAX_DATA_BYTES, FrameBlock
 
 FD_LENGTHS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
 
@@ -41,7 +41,12 @@ def frames(draw, max_size=60):
 
 
 def assert_same(got: FrameBlock, ref: FrameBlock):
+    """The same frames, field for field, and ``got`` keeps FrameBlock's payload rule: as wide as
+    the longest data (at most MAX_DATA_BYTES), zeros past each frame's data."""
     assert len(got) == len(ref)
+    kept = np.minimum(got.length, MAX_DATA_BYTES)
+    assert got.payload.shape[1] == (int(kept.max()) if len(got) else got.payload.shape[1])
+    assert not got.payload[np.arange(got.payload.shape[1]) >= kept[:, None]].any()
     for name in ("timestamp_s", "arbitration_id", "flags", "dlc", "length"):
         np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
     assert [got.data(i) for i in range(len(got))] == [ref.data(i) for i in range(len(ref))]

@@ -22,6 +22,7 @@ from can.io.blf import (
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from host_tools.canbus import blf_blocks
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.blocks import open_log
 from host_tools.canbus.candump_blocks import CandumpBlocks
@@ -53,11 +54,16 @@ settings.register_profile("readers", max_examples=60, deadline=None,
 
 
 @settings(settings.get_profile("readers"))
-@given(messages=frames(), container=st.sampled_from([64, 200, 1000, 128 * 1024]), level=st.sampled_from([0, 1, 6]))
-def test_blf_reader_equals_python_can(tmp_path_factory, messages, container, level):
+@given(messages=frames(), container=st.sampled_from([64, 200, 1000, 128 * 1024]), level=st.sampled_from([0, 1, 6]),
+       slice_rows=st.sampled_from([1, 3, 16384]))
+def test_blf_reader_equals_python_can(tmp_path_factory, messages, container, level, slice_rows):
+    """... whatever the containers' size (small: objects cut across containers) and the
+    records parsed together (``SLICE_ROWS``: one, a few, all)."""
     path = tmp_path_factory.mktemp("blf") / "x.blf"
-    _write_blf(path, messages, container, level)   # small containers: objects cut across containers
-    assert_same(_read(BlfBlocks(path, group_bytes=container * 3)), FrameBlock.from_messages(can.BLFReader(path)))
+    _write_blf(path, messages, container, level)
+    with mock.patch.object(blf_blocks, "SLICE_ROWS", slice_rows):
+        got = _read(BlfBlocks(path, group_bytes=container * 3))
+    assert_same(got, FrameBlock.from_messages(can.BLFReader(path)))
 
 
 @settings(settings.get_profile("readers"))
@@ -221,13 +227,14 @@ def _object(obj_type, record, timestamp, version=1, ten_us=False):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from([1, 86, 101, 96]), st.integers(1, 2), st.booleans(),
+@given(specs=st.lists(st.tuples(st.sampled_from([1, 86, 101, 96]), st.integers(1, 2), st.booleans(),
                           st.integers(0, 2**62), st.integers(0, 2**32 - 1), st.integers(0, 15),
                           st.integers(0, 64), st.integers(0, 0xFFFF), st.binary(min_size=64, max_size=64)),
-                min_size=1, max_size=30))
-def test_records_python_can_does_not_write_read_as_python_can_reads_them(tmp_path_factory, specs):
+                min_size=1, max_size=30), slice_rows=st.sampled_from([1, 4, 16384]))
+def test_records_python_can_does_not_write_read_as_python_can_reads_them(tmp_path_factory, specs, slice_rows):
     """CAN_MESSAGE2, CAN_FD_MESSAGE_64 (valid bytes beyond the data too), version-2 headers,
-    10-us timestamps, timestamps beyond 2**53 ns, and an object type python-can skips."""
+    10-us timestamps, timestamps beyond 2**53 ns, and an object type python-can skips (the
+    records parsed one, a few or all at a time)."""
     objects = []
     for obj_type, version, ten_us, ts, can_id, dlc, valid, fd_flags, data in specs:
         if obj_type in (1, 86):
@@ -240,7 +247,9 @@ def test_records_python_can_does_not_write_read_as_python_can_reads_them(tmp_pat
         objects.append(_object(obj_type, record, ts, version, ten_us))
     path = tmp_path_factory.mktemp("rec") / "x.blf"
     path.write_bytes(_blf_file(objects))
-    assert_same(_read(BlfBlocks(path)), FrameBlock.from_messages(can.BLFReader(path)))
+    with mock.patch.object(blf_blocks, "SLICE_ROWS", slice_rows):
+        got = _read(BlfBlocks(path))
+    assert_same(got, FrameBlock.from_messages(can.BLFReader(path)))
 
 
 def test_a_damaged_blf_container_is_skipped_and_the_others_read(tmp_path):

@@ -6,8 +6,9 @@
   exists and is writable (proved by creating the temporary file there), it is not a
   folder, and it is none of the command's inputs;
 - the command writes to ``temporary(path)`` (same folder, same suffix, so writers that
-  pick a format by suffix still work), or into ``staging_dir()`` for files written by
-  other processes;
+  pick a format by suffix still work), or better through ``open(path)`` (the temporary
+  opened without truncating it, optionally with its size reserved: see ``open``), or into
+  ``staging_dir()`` for files written by other processes;
 - on a clean exit of the ``with`` block every temporary replaces its final path
   (``os.replace``, atomic on one file system); on an exception every temporary is
   removed and the final paths are untouched;
@@ -22,6 +23,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -115,6 +117,30 @@ class OutputSet:
         """Where to write the output ``path`` (added before)."""
         return self._temporary[Path(path)]
 
+    def open(self, path: str | os.PathLike, mode: str = "wb", size: int | None = None, **kwargs):
+        """The temporary of ``path`` (added before) opened for writing, as ``open(temporary,
+        mode, **kwargs)`` would (``mode`` "wb" or "w") but without truncating it (the empty
+        file ``add`` made; one written before is emptied), ``size`` bytes reserved first when
+        given (the whole file's size, ``os.posix_fallocate``; a full disk fails here).
+
+        Why: on ext4 (``auto_da_alloc``) truncating a file, even an empty one, makes its
+        ``close()`` allocate all its delayed blocks at once (1-16 ms for 36 MB, measured), and
+        replacing an existing file by one with delayed blocks does the same in ``os.replace``
+        (18-30 ms); a file whose blocks were reserved has none to allocate.
+        """
+        if mode not in ("wb", "w"):
+            raise ValueError(f"OutputSet.open: mode {mode!r}, not 'wb' or 'w'")
+        fd = os.open(self._temporary[Path(path)], os.O_WRONLY | os.O_CLOEXEC)
+        try:
+            if os.fstat(fd).st_size:
+                os.ftruncate(fd, 0)
+            if size:
+                _reserve(fd, size)
+            return os.fdopen(fd, mode, **kwargs)
+        except BaseException:
+            os.close(fd)
+            raise
+
     def commit_now(self, path: str | os.PathLike) -> None:
         """Replace ``path`` by its temporary at once (a log being written: the writer goes on
         writing the same file under its final name, so a killed recorder leaves it there)."""
@@ -174,6 +200,16 @@ class OutputSet:
             self.commit()
         else:
             self.discard()
+
+
+def _reserve(fd: int, size: int) -> None:
+    """Allocate ``size`` bytes to the file (``posix_fallocate``); a file system that cannot
+    (EOPNOTSUPP, EINVAL) is left to allocate as it writes."""
+    try:
+        os.posix_fallocate(fd, 0, size)
+    except OSError as exc:
+        if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+            raise
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -1,7 +1,10 @@
-"""host_tools.outputs: the permissions of what a command writes."""
+"""host_tools.outputs: the permissions of what a command writes; writing a temporary through
+``OutputSet.open`` (not truncated, its size reserved)."""
 
 import os
 import stat
+
+import pytest
 
 from host_tools.outputs import OutputSet
 
@@ -32,3 +35,45 @@ def test_a_replaced_output_keeps_the_mode_of_the_file_it_replaces(tmp_path):
         out.temporary(target).write_text("new")
     assert target.read_text() == "new"
     assert _mode(target) == 0o640
+
+
+def _untouched_since_epoch(path) -> bool:
+    """Whether ``path``'s mtime is still the epoch it was set to (truncating a file, even an
+    empty one, sets it: ``open(path, "wb")`` does)."""
+    return os.stat(path).st_mtime == 0
+
+
+def test_open_does_not_truncate_the_temporary_where_open_w_does(tmp_path):
+    """A truncated file costs ext4 a forced block allocation at close (auto_da_alloc): the
+    temporary ``add`` made empty is opened as it is, keeping the mode ``add`` gave it."""
+    target = tmp_path / "d.npz"
+    with OutputSet() as out:
+        out.add(target)
+        temporary = out.temporary(target)
+        mode = _mode(temporary)
+        os.utime(temporary, (0, 0))
+        open(temporary, "wb").close()
+        assert not _untouched_since_epoch(temporary)          # the control: open "wb" truncates
+        os.utime(temporary, (0, 0))
+        with out.open(target) as f:
+            assert _untouched_since_epoch(temporary) and f.tell() == 0
+            f.write(b"data")
+        assert _mode(temporary) == mode
+    assert target.read_bytes() == b"data"
+
+
+def test_open_reserves_the_size_asked_and_empties_a_temporary_written_before(tmp_path):
+    target, table = tmp_path / "d.npz", tmp_path / "t.csv"
+    with OutputSet() as out:
+        out.add(target)
+        out.add(table)
+        out.temporary(target).write_bytes(b"x" * 100)       # a writer that wrote it before
+        with out.open(target, size=5) as f:
+            assert os.fstat(f.fileno()).st_size == 5 and f.tell() == 0
+            f.write(b"abcde")
+        with out.open(table, "w", newline="") as f:
+            f.write("a,b\r\n")
+        with pytest.raises(ValueError, match="'ab'"):
+            out.open(table, "ab")
+    assert target.read_bytes() == b"abcde"
+    assert table.read_bytes() == b"a,b\r\n"

@@ -560,7 +560,7 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
         scalars["reboot_frame_index"] = np.array([r[0] for r in summary.reboots], np.int64)
         scalars["reboot_time_s"] = np.array([r[1] for r in summary.reboots], np.float64)
         if out_path.suffix.lower() == ".npz":
-            write_npz(outputs.temporary(out_path), scalars, spool, summary.imu_rate_hz)
+            write_npz(out_path, scalars, spool, summary.imu_rate_hz, outputs)
             summary.outputs = [out_path]
         else:
             summary.outputs = write_csvs(out_path, scalars, spool, summary.imu_rate_hz, outputs)

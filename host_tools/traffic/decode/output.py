@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
+import os
 import shutil
 import sys
 import tempfile
+import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +32,7 @@ SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when reading spilled columns back
 # budget 64 MiB 271/284/291 MiB, 128 MiB 274/354/379, 256 MiB 276/392/481 (all on disk, before:
 # 1 / 4 h 224/232). Past the budget every byte goes to disk whatever the budget.
 SPOOL_MEMORY_BYTES = 64 << 20
+_IOV_MAX = os.sysconf("SC_IOV_MAX")    # buffers one os.writev takes
 
 
 class Spool:
@@ -49,6 +53,7 @@ class Spool:
         self._held: dict[str, list[np.ndarray]] = {}   # the rows after the spilled ones, in order
         self._held_bytes = 0
         self._spilled: dict[str, int] = {}             # rows in the column's raw file
+        self._crc: dict[str, int] = {}                 # CRC-32 of the column's bytes so far
         self._files: dict[str, Path] = {}
         self._dir: Path | None = None
 
@@ -79,6 +84,7 @@ class Spool:
             values = values.copy()
             alive = values.nbytes
         values.flags.writeable = False
+        self._crc[key] = zlib_ng.crc32(values, self._crc.get(key, 0))   # (while the rows are in the cache)
         self._held[key].append(values)
         self._held_bytes += alive
         if self._held_bytes > self.memory_bytes:
@@ -130,11 +136,21 @@ class Spool:
         if gathered:
             yield _joined(gathered)
 
+    def in_memory(self, key: str) -> bool:
+        """Whether every row of column ``key`` is held in memory (none spilled)."""
+        return key not in self._spilled
+
+    def crc32(self, key: str) -> int:
+        """The CRC-32 of column ``key``'s bytes (its rows in order, C order), as the zip format
+        computes it (zlib-ng's ``crc32``, taken as each array was appended)."""
+        return self._crc.get(key, 0)
+
     def release(self, key: str) -> None:
         """Drop column ``key`` (it has been written): its held arrays are freed and its spill
         file removed at once (its dirty pages dropped, never written back), not at the end."""
         del self.columns[key], self._held[key]
         self._spilled.pop(key, None)
+        self._crc.pop(key, None)
         if key in self._files:
             self._files.pop(key).unlink()
 
@@ -187,26 +203,6 @@ def _writing(what: str) -> Iterator[None]:
         raise CommandError(f"cannot write {what}: {exc.strerror or exc}; nothing written") from None
 
 
-@contextlib.contextmanager
-def _zip_crc32_of_zlib_ng() -> Iterator[None]:
-    """zipfile computing its CRC-32 with zlib-ng's ``crc32`` instead of zlib's, while the
-    ``.npz`` is written.
-
-    zipfile has no parameter for it: ``_ZipWriteFile.write`` calls its module global
-    ``zipfile.crc32`` (``zlib.crc32``; CPython 3.11 zipfile.py) on every block it stores,
-    so the global is swapped for the duration of the write and restored after. Both compute
-    the one CRC-32 of the zip format (ISO-HDLC, the same signature and values: tested), so
-    the archive is the same, and another thread using zipfile meanwhile gets the same
-    checksums; zlib-ng's is ~13x faster (1.5 ms against 19.5 ms for a 37 MB .npz, best of 10).
-    """
-    saved = zipfile.crc32
-    zipfile.crc32 = zlib_ng.crc32
-    try:
-        yield
-    finally:
-        zipfile.crc32 = saved
-
-
 def imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
     """dtype and trailing shape of every spooled IMU column (imu_time_s is derived)."""
     return {"imu_sample_counter": ("int64", ()), "imu_rx_time_s": ("float64", ()),
@@ -238,26 +234,149 @@ def _shape(spool: Spool, key: str) -> tuple[np.dtype, tuple[int, ...]]:
     return dtype, (rows, *tail)
 
 
-def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float) -> Path:
-    """An ``np.load``-able .npz (stored, zip64) at ``path`` (a temporary of ``host_tools.outputs``),
-    each spooled column written piece by piece straight from its arrays (no copy) and then
-    released from ``spool`` (which is used up), the CRC by zlib-ng (``_zip_crc32_of_zlib_ng``).
-    A failed write is a ``CommandError``."""
-    with _writing(f"the output in {path.parent}"), _zip_crc32_of_zlib_ng(), \
-            zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
-        for key, value in scalars.items():
-            with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.asarray(value), allow_pickle=False)
-        for key in _output_keys(spool):
-            dtype, shape = _shape(spool, key)
-            header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
-            with archive.open(f"{key}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array_header_2_0(f, header)
-                for piece in _column_blocks(spool, key, rate_hz, exact=False):
-                    f.write(piece)
-            if key != "imu_sample_counter":    # imu_time_s, next, is derived from it
-                spool.release("imu_sample_counter" if key == "imu_time_s" else key)
+def write_npz(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float,
+              outputs: OutputSet) -> Path:
+    """An ``np.load``-able .npz (stored, zip64) of ``scalars`` and every spooled column, written
+    to the temporary of ``path`` in ``outputs``; ``spool`` is used up (each column released
+    once written). A failed write is a ``CommandError``.
+
+    The archive is the one zipfile writes (``ZipFile.open(name, "w", force_zip64=True)``
+    member by member; tested byte for byte), but laid out first, every member's CRC-32 known
+    before it is written (``_Member``), so that it is written once, in order, in a few large
+    ``os.writev`` calls straight from the spool's arrays (the spilled ones block by block as
+    they are read back), into a file whose whole size was reserved (``OutputSet.open``):
+    zipfile writes each local header twice, with a seek back, and its data a block at a time.
+    """
+    when = time.localtime()[:6]
+    members = [_Member.of_bytes(f"{key}.npy", when, _npy_file(np.asarray(value))) for key, value in scalars.items()]
+    members += [_Member.of_column(spool, key, rate_hz, when) for key in _output_keys(spool)]
+    end = 0
+    for member in members:
+        member.info.header_offset = end
+        end += len(member.local_header) + member.info.file_size
+    central = _central_directory([m.info for m in members], end)
+    with _writing(f"the output in {path.parent}"), outputs.open(path, size=end + len(central)) as f:
+        gathered: list[memoryview | bytes] = []
+        for member in members:
+            gathered += [member.local_header, member.npy_header]
+            if isinstance(member.pieces, list):
+                gathered += [_bytes_of(piece) for piece in member.pieces]
+            else:                                   # spilled rows, read back as they are written
+                _write_all(f.fileno(), gathered)
+                gathered = []
+                for piece in member.pieces():
+                    _write_all(f.fileno(), [_bytes_of(piece)])
+            member.pieces = []
+            if member.column not in (None, "imu_sample_counter"):   # imu_time_s, next, is derived from it
+                spool.release("imu_sample_counter" if member.column == "imu_time_s" else member.column)
+        _write_all(f.fileno(), [*gathered, central])
     return path
+
+
+class _Member:
+    """One ``.npy`` member of the .npz: its ``ZipInfo`` (stored, as ``ZipFile.open(name, "w")``
+    makes it, its CRC-32 set) and local header (``ZipInfo.FileHeader``, zip64), the ``.npy``
+    bytes before its data, and its data: a list of the arrays held in memory, or a function
+    giving the spilled rows read back; ``column``, the spooled column it is (none: a scalar)."""
+
+    def __init__(self, name: str, when: tuple, npy_header: bytes, pieces, data_bytes: int, crc: int,
+                 column: str | None = None):
+        self.info = zipfile.ZipInfo(name, date_time=when)
+        self.info.external_attr = 0o600 << 16          # (as zipfile's _open_to_write sets it)
+        self.info.file_size = self.info.compress_size = len(npy_header) + data_bytes
+        self.info.CRC = crc
+        self.local_header = self.info.FileHeader(True)
+        self.npy_header, self.pieces, self.column = npy_header, pieces, column
+
+    @classmethod
+    def of_bytes(cls, name: str, when: tuple, data: bytes) -> _Member:
+        return cls(name, when, data, [], 0, zlib_ng.crc32(data))
+
+    @classmethod
+    def of_column(cls, spool: Spool, key: str, rate_hz: float, when: tuple) -> _Member:
+        """The spooled column ``key`` (its CRC combined from the spool's), or ``imu_time_s``,
+        derived from the counter (its CRC computed here: held, the derived arrays are kept;
+        spilled, they are derived again as they are written)."""
+        dtype, shape = _shape(spool, key)
+        header = _npy_header(dtype, shape)
+        data_bytes = dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+        held = spool.in_memory("imu_sample_counter" if key == "imu_time_s" else key)
+
+        def pieces() -> Iterator[np.ndarray]:
+            return _column_blocks(spool, key, rate_hz, exact=False)
+        data = list(pieces()) if held else pieces
+        if key == "imu_time_s":
+            crc = zlib_ng.crc32(header)
+            for piece in data if held else pieces():
+                crc = zlib_ng.crc32(piece, crc)
+        else:
+            crc = zlib_ng.crc32_combine(zlib_ng.crc32(header), spool.crc32(key), data_bytes)
+        return cls(f"{key}.npy", when, header, data, data_bytes, crc, column=key)
+
+
+def _npy_file(value: np.ndarray) -> bytes:
+    """The ``.npy`` file of ``value`` (``np.save``'s bytes)."""
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, value, allow_pickle=False)
+    return buffer.getvalue()
+
+
+def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:
+    """The ``.npy`` header (version 2.0) of a C-order array of ``dtype`` and ``shape``."""
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_2_0(buffer, {"descr": np.lib.format.dtype_to_descr(dtype),
+                                                  "fortran_order": False, "shape": shape})
+    return buffer.getvalue()
+
+
+def _bytes_of(piece: np.ndarray) -> memoryview:
+    """The bytes of a C-contiguous array, without a copy."""
+    return memoryview(piece.reshape(-1).view(np.uint8))
+
+
+def _write_all(fd: int, buffers: list[memoryview | bytes]) -> None:
+    """``os.writev`` until every byte is written (a write may be short; IOV_MAX buffers a call)."""
+    first = 0
+    while first < len(buffers):
+        done = os.writev(fd, buffers[first:first + _IOV_MAX])
+        while first < len(buffers) and done >= len(buffers[first]):
+            done -= len(buffers[first])
+            first += 1
+        if done:
+            buffers[first] = memoryview(buffers[first])[done:]
+
+
+def _central_directory(infos: list[zipfile.ZipInfo], start: int) -> bytes:
+    """zipfile's central directory and end records for ``infos`` (zip64 where needed), as
+    they follow the members' data, which ends at byte ``start``.
+
+    zipfile has no public way to add a member already written: the infos are appended to
+    ``ZipFile.filelist`` and ``NameToInfo`` (undocumented, what ``_ZipWriteFile.close``
+    does; CPython 3.11 zipfile.py), and the ``ZipFile`` closed on an in-memory file that
+    starts at ``start``. Tested: the archive is byte for byte the one zipfile writes.
+    """
+    buffer = _BytesAt(start)
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for info in infos:
+            archive.filelist.append(info)
+            archive.NameToInfo[info.filename] = info
+    return buffer.getvalue()
+
+
+class _BytesAt(io.BytesIO):
+    """An in-memory file whose first byte is at position ``start`` (``tell`` and ``seek``)."""
+
+    def __init__(self, start: int):
+        super().__init__()
+        self.start = start
+
+    def tell(self) -> int:
+        return self.start + super().tell()
+
+    def seek(self, position: int, whence: int = io.SEEK_SET) -> int:
+        if whence == io.SEEK_SET:
+            position -= self.start
+        return self.start + super().seek(position, whence)
 
 
 _IMU_CSV = (("imu_sample_counter", ["sample_counter"]), ("imu_time_s", ["time_s"]),
@@ -269,8 +388,9 @@ _IMU_CSV = (("imu_sample_counter", ["sample_counter"]), ("imu_time_s", ["time_s"
             ("gimbal_outer_deg", ["gimbal_outer_deg"]), ("gimbal_inner_deg", ["gimbal_inner_deg"]))
 
 
-def _write_table_csv(path: Path, header: list[str], keys: list[str], spool: Spool, rate_hz: float) -> Path:
-    with open(path, "w", newline="") as f:
+def _write_table_csv(outputs: OutputSet, path: Path, header: list[str], keys: list[str], spool: Spool,
+                     rate_hz: float) -> Path:
+    with outputs.open(path, "w", newline="") as f:
         f.write(",".join(header) + "\n")
         streams = [_column_blocks(spool, key, rate_hz) for key in keys]
         for blocks in zip(*streams):
@@ -283,8 +403,8 @@ def _write_table_csv(path: Path, header: list[str], keys: list[str], spool: Spoo
 def write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_hz: float,
                outputs: OutputSet) -> list[Path]:
     """OUT.imu.csv, OUT.gaps.csv, OUT.<Message>.csv and OUT.summary.csv (the scalars), each
-    written to its temporary in ``outputs`` (which holds the first three already; the
-    per-message ones are added here). A failed write is a ``CommandError``."""
+    written to its temporary in ``outputs`` (``OutputSet.open``; which holds the first three
+    already; the per-message ones are added here). A failed write is a ``CommandError``."""
     with _writing(f"the output in {path.parent}"):
         return _write_csvs(path, scalars, spool, rate_hz, outputs)
 
@@ -293,9 +413,8 @@ def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_h
                 outputs: OutputSet) -> list[Path]:
     base = path.with_suffix("")
     imu, gaps, summary = (base.with_name(f"{base.name}.{table}.csv") for table in ("imu", "gaps", "summary"))
-    _write_table_csv(outputs.temporary(imu), [h for _, hs in _IMU_CSV for h in hs], [k for k, _ in _IMU_CSV],
-                     spool, rate_hz)
-    with open(outputs.temporary(gaps), "w", newline="") as f:
+    _write_table_csv(outputs, imu, [h for _, hs in _IMU_CSV for h in hs], [k for k, _ in _IMU_CSV], spool, rate_hz)
+    with outputs.open(gaps, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["start_counter", "length", "reason", "run"])
         writer.writerows(zip(scalars["gap_start_counter"].tolist(), scalars["gap_length"].tolist(),
@@ -309,9 +428,9 @@ def _write_csvs(path: Path, scalars: dict[str, np.ndarray], spool: Spool, rate_h
     for name, signals in messages.items():
         ordered = ["time_s"] + [s for s in signals if s != "time_s"]
         table = outputs.add(base.with_name(f"{base.name}.{name}.csv"), "-o")
-        _write_table_csv(outputs.temporary(table), ordered, [f"msg.{name}.{s}" for s in ordered], spool, rate_hz)
+        _write_table_csv(outputs, table, ordered, [f"msg.{name}.{s}" for s in ordered], spool, rate_hz)
         written.append(table)
-    with open(outputs.temporary(summary), "w", newline="") as f:
+    with outputs.open(summary, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["key", "value"])
         for key, value in scalars.items():

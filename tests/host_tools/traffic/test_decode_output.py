@@ -1,13 +1,16 @@
 """host_tools.traffic.decode.output: the spool (held in memory up to a budget, spilled to disk
-past it) and the .npz writer (zipfile, zlib-ng's CRC-32). Equality is the contract: the decoded
-content is the same wherever the spool kept its columns, and the same as before the spool held
-them in memory (digests taken with the spool-on-disk writer, main at 96f7f3e)."""
+past it) and the .npz writer (laid out in advance, written in a few writes, zlib-ng's CRC-32).
+Equality is the contract: the decoded content is the same wherever the spool kept its columns,
+and the same as before the spool held them in memory (digests taken with the spool-on-disk
+writer, main at 96f7f3e); the archive is byte for byte the one zipfile writes."""
 
 import hashlib
 import json
+import os
 import tempfile
 import zipfile
 import zlib
+from pathlib import Path
 
 import can
 import numpy as np
@@ -18,6 +21,7 @@ from zlib_ng import zlib_ng
 
 from host_tools.contract.dbc import load_database
 from host_tools.exceptions import CommandError
+from host_tools.outputs import OutputSet
 from host_tools.traffic.decode import output
 from host_tools.traffic.decode.decoder import decode_log
 from host_tools.traffic.decode.output import Spool
@@ -134,6 +138,8 @@ def test_spool_rows_are_the_appended_rows_in_order(tmp_path_factory, chunks, bud
             expected_b.append(b.copy())
         expected_a, expected_b = np.concatenate(expected_a), np.concatenate(expected_b)
         assert spool.columns["a"][2] == len(expected_a) == spool.columns["b"][2]
+        assert spool.crc32("a") == zlib.crc32(expected_a.tobytes())   # as the zip format has it
+        assert spool.crc32("b") == zlib.crc32(expected_b.tobytes())
         start = data.draw(st.integers(0, len(expected_a)))
         stop = data.draw(st.integers(start, len(expected_a)))
         for key, expected in (("a", expected_a), ("b", expected_b)):
@@ -171,16 +177,80 @@ def test_a_spill_that_cannot_be_written_is_one_line(tmp_path):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.binary(max_size=5000), st.integers(0, 2**32 - 1))
-def test_zlib_ng_crc32_is_zlibs(data, start):
-    """The .npz's CRC-32 comes from zlib-ng: the same function as zlib's (which zipfile uses)."""
+@given(st.binary(max_size=5000), st.binary(max_size=5000), st.integers(0, 2**32 - 1))
+def test_zlib_ng_crc32_is_zlibs_and_combines_as_the_concatenation(data, more, start):
+    """The .npz's CRC-32 comes from zlib-ng: the same function as zlib's (the zip format's), and
+    a column's (taken as its rows were appended) combined after the .npy header's."""
     assert zlib_ng.crc32(data, start) == zlib.crc32(data, start)
     assert zlib_ng.crc32(memoryview(data)) == zlib.crc32(data)
+    assert zlib_ng.crc32_combine(zlib.crc32(data), zlib.crc32(more), len(more)) == zlib.crc32(data + more)
 
 
-def test_the_npz_is_checked_by_zipfile_and_zipfile_is_left_as_it_was(logs, tmp_path):
-    decode_log(logs["fd.log"], tmp_path / "d.npz", DB)
-    assert zipfile.crc32 is zlib.crc32
+def _as_zipfile_writes_it(path: Path, into: Path) -> bytes:
+    """The archive zipfile writes of ``path``'s members (same names, dates, order and bytes),
+    each through ``ZipFile.open(info, "w", force_zip64=True)``, as write_npz did before."""
+    with zipfile.ZipFile(path) as archive, zipfile.ZipFile(into, "w", zipfile.ZIP_STORED) as rewritten:
+        for info in archive.infolist():
+            with rewritten.open(zipfile.ZipInfo(info.filename, info.date_time), "w", force_zip64=True) as f:
+                f.write(archive.read(info))
+    return into.read_bytes()
+
+
+@pytest.mark.parametrize("budget", [None, 0, 10_000])
+def test_the_npz_is_byte_for_byte_the_archive_zipfile_writes(logs, tmp_path, monkeypatch, budget):
+    """Held or spilled: zipfile's archive, local headers (zip64), data and central directory
+    (zipfile's own, given the members already written: write_npz's ``_central_directory``)."""
+    if budget is not None:
+        monkeypatch.setattr(output, "SPOOL_MEMORY_BYTES", budget)
+    decode_log(logs["reboot.log"], tmp_path / "d.npz", DB)
     with zipfile.ZipFile(tmp_path / "d.npz") as archive:
         assert archive.testzip() is None                  # every member's CRC, by zlib
         assert all(info.compress_type == zipfile.ZIP_STORED for info in archive.infolist())
+        assert len(archive.infolist()) > 100
+    assert (tmp_path / "d.npz").read_bytes() == _as_zipfile_writes_it(tmp_path / "d.npz", tmp_path / "z.npz")
+
+
+def test_members_past_4_gib_are_found_by_zipfile(tmp_path):
+    """A member larger than 4 GiB and one starting past 4 GiB (a day-long log's .npz): the
+    central directory's zip64 records, zipfile's, read back (a sparse file: no data written)."""
+    infos = [zipfile.ZipInfo(name, (2026, 12, 16, 1, 0, 0)) for name in ("big.npy", "after.npy")]
+    offset = 0
+    for info, size in zip(infos, (5 << 30, 10)):
+        info.file_size = info.compress_size = size
+        info.header_offset, info.CRC = offset, 0
+        offset += len(info.FileHeader(True)) + size
+    path = tmp_path / "sparse.npz"
+    with open(path, "wb") as f:
+        for info in infos:
+            f.seek(info.header_offset)
+            f.write(info.FileHeader(True))
+        f.seek(offset)
+        f.write(output._central_directory(infos, offset))
+    with zipfile.ZipFile(path) as archive:
+        assert [(i.filename, i.file_size, i.header_offset) for i in archive.infolist()] == \
+            [(i.filename, i.file_size, i.header_offset) for i in infos]
+
+
+@pytest.mark.parametrize("budget", [None, 0])
+def test_the_npz_temporary_is_opened_untruncated_with_its_whole_size_reserved(logs, tmp_path, monkeypatch,
+                                                                              budget):
+    """Through ``OutputSet.open``: the temporary is not truncated (an ext4 file truncated, even
+    empty, allocates all its blocks at close), and its final size is reserved up front (so
+    neither its close nor the replace of an earlier output has blocks left to allocate)."""
+    if budget is not None:
+        monkeypatch.setattr(output, "SPOOL_MEMORY_BYTES", budget)
+    opened, real = [], OutputSet.open
+
+    def spying(self, path, mode="wb", size=None, **kwargs):
+        temporary = self.temporary(path)
+        os.utime(temporary, (0, 0))
+        f = real(self, path, mode, **kwargs)           # (reserving the size sets the mtime: after)
+        opened.append((Path(path).name, os.stat(temporary).st_mtime, size))
+        os.posix_fallocate(f.fileno(), 0, size)
+        return f
+    monkeypatch.setattr(OutputSet, "open", spying)
+    out = tmp_path / "d.npz"
+    out.write_bytes(b"an earlier output")
+    decode_log(logs["classic.blf"], out, DB)
+    assert opened == [("d.npz", 0, out.stat().st_size)]
+    np.load(out)["imu_dtheta_rad"]

@@ -1,6 +1,7 @@
 """host_tools.outputs: the permissions of what a command writes; writing a temporary through
 ``OutputSet.open`` (not truncated, its size reserved)."""
 
+import errno
 import os
 import stat
 
@@ -77,3 +78,25 @@ def test_open_reserves_the_size_asked_and_empties_a_temporary_written_before(tmp
             out.open(table, "ab")
     assert target.read_bytes() == b"abcde"
     assert table.read_bytes() == b"a,b\r\n"
+
+
+def test_open_on_a_file_system_that_cannot_reserve_writes_as_it_goes_and_a_full_one_fails(tmp_path, monkeypatch):
+    target = tmp_path / "d.npz"
+
+    def cannot(fd, offset, size):
+        raise OSError(errno.EOPNOTSUPP, os.strerror(errno.EOPNOTSUPP))
+    with OutputSet() as out:
+        out.add(target)
+        monkeypatch.setattr(os, "posix_fallocate", cannot)
+        with out.open(target, size=4) as f:
+            f.write(b"data")
+    assert target.read_bytes() == b"data"
+
+    def full(fd, offset, size):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    with pytest.raises(OSError, match="No space left"), OutputSet() as out:
+        out.add(target)
+        out.open(target, size=4)
+    assert target.read_bytes() == b"data"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz"]

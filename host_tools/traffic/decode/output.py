@@ -1,7 +1,8 @@
 """The decoded output: columns gathered chunk by chunk (``Spool``: the chunk arrays held in
 memory up to a byte budget, spilled to raw files on disk past it), then assembled into an
-``.npz`` (zip64, stored, written straight from the held arrays) or one CSV per table, each
-written to its temporary of ``host_tools.outputs`` (replaced when the whole decode
+``.npz`` (zip64, stored, zipfile's archive laid out in advance and written straight from the
+held arrays, each column's CRC-32 taken as it was spooled) or one CSV per table, each written
+to its temporary of ``host_tools.outputs`` (``OutputSet.open``; replaced when the whole decode
 succeeded; docs/decoded-format.md).
 """
 
@@ -40,7 +41,9 @@ class Spool:
     they total ``memory_bytes``, then every held array is spilled (appended, C-order bytes)
     to its column's raw file in a temporary folder made in ``directory`` at the first spill,
     and holding starts again. So memory stays bounded whatever the log's length, and a log
-    whose output fits the budget touches the disk once, when the output is written.
+    whose output fits the budget touches the disk once, when the output is written. Each
+    column's CRC-32 is taken as its rows are appended (``crc32``), so that the .npz's is known
+    before it is written.
 
     A context manager: on exit the temporary folder (if any) is removed. Writing the spill
     files fails as ``CommandError`` (one line: a full disk, a file size limit).

@@ -210,6 +210,23 @@ def test_the_npz_is_byte_for_byte_the_archive_zipfile_writes(logs, tmp_path, mon
     assert (tmp_path / "d.npz").read_bytes() == _as_zipfile_writes_it(tmp_path / "d.npz", tmp_path / "z.npz")
 
 
+def test_short_writes_are_carried_on_until_every_byte_is_written(tmp_path, monkeypatch):
+    """``os.writev`` may write less than asked (a signal, a file system's limit per call)."""
+    real, calls = os.writev, []
+
+    def short(fd, buffers):
+        calls.append(len(buffers))
+        return real(fd, [memoryview(b"".join(bytes(b) for b in buffers))[:7]])
+    monkeypatch.setattr(os, "writev", short)
+    monkeypatch.setattr(output, "_IOV_MAX", 2)
+    buffers = [b"header", output._bytes_of(np.arange(5.0)), b"", output._bytes_of(np.ones((2, 3), bool)), b"end"]
+    expected = b"".join(bytes(b) for b in buffers)
+    with open(tmp_path / "f", "wb") as f:
+        output._write_all(f.fileno(), buffers)
+    assert (tmp_path / "f").read_bytes() == expected
+    assert len(calls) >= len(expected) / 7 and max(calls) == 2   # (IOV_MAX buffers a call at most)
+
+
 def test_members_past_4_gib_are_found_by_zipfile(tmp_path):
     """A member larger than 4 GiB and one starting past 4 GiB (a day-long log's .npz): the
     central directory's zip64 records, zipfile's, read back (a sparse file: no data written)."""

@@ -119,9 +119,10 @@ class OutputSet:
 
     def open(self, path: str | os.PathLike, mode: str = "wb", size: int | None = None, **kwargs):
         """The temporary of ``path`` (added before) opened for writing, as ``open(temporary,
-        mode, **kwargs)`` would (``mode`` "wb" or "w") but without truncating it (the empty
-        file ``add`` made; one written before is emptied), ``size`` bytes reserved first when
-        given (the whole file's size, ``os.posix_fallocate``; a full disk fails here).
+        mode, **kwargs)`` would (``mode`` "wb" or "w"; made again if it was removed) but
+        without truncating it (the empty file ``add`` made; one written before is emptied),
+        ``size`` bytes reserved first when given (the whole file's size,
+        ``os.posix_fallocate``; a full disk fails here).
 
         Why: on ext4 (``auto_da_alloc``) truncating a file, even an empty one, makes its
         ``close()`` allocate all its delayed blocks at once (1-16 ms for 36 MB, measured), and
@@ -130,7 +131,7 @@ class OutputSet:
         """
         if mode not in ("wb", "w"):
             raise ValueError(f"OutputSet.open: mode {mode!r}, not 'wb' or 'w'")
-        fd = os.open(self._temporary[Path(path)], os.O_WRONLY | os.O_CLOEXEC)
+        fd = os.open(self._temporary[Path(path)], os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC, 0o666)
         try:
             if os.fstat(fd).st_size:
                 os.ftruncate(fd, 0)

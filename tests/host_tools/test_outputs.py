@@ -72,6 +72,7 @@ def test_open_reserves_the_size_asked_and_empties_a_temporary_written_before(tmp
         with out.open(target, size=5) as f:
             assert os.fstat(f.fileno()).st_size == 5 and f.tell() == 0
             f.write(b"abcde")
+        out.temporary(table).unlink()                        # removed meanwhile: made again, as open "w" does
         with out.open(table, "w", newline="") as f:
             f.write("a,b\r\n")
         with pytest.raises(ValueError, match="'ab'"):

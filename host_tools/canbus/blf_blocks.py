@@ -64,7 +64,7 @@ import numpy as np
 from zlib_ng import zlib_ng
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
+from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.canbus.prefetch import prefetch
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
@@ -307,12 +307,11 @@ class BlfBlocks:
             if start is None:
                 self._tail = b""
                 return
-        offsets, stop, problem, run = _object_chain(arr, start)
+        block, stop, problem = _chain_records(arr, start, ends, self._start_s)
         if problem is not None:
             # the chain breaks inside the container holding byte ``stop``: skip the rest of it
             k = int(np.searchsorted(ends, stop, side="right"))
             k = min(k, len(parts) - 1)
-            block = _stream_records(arr, offsets, ends, self._start_s, run)
             yield from self._emit(block)
             self._damage(at[k], "container", f"BLF container at byte {at[k]}: {problem}")
             rest = parts[k + 1:]
@@ -322,9 +321,7 @@ class BlfBlocks:
                 self._pending_bytes = sum(map(len, rest))
                 yield from self._flush()
             return
-        block = _stream_records(arr, offsets, ends, self._start_s, run)
         self._tail = buf[stop:]
-        del parts, buf, arr, offsets   # (the block is a copy) freed before the caller works on it, which reuses them
         yield from self._emit(block)
 
     def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:
@@ -373,6 +370,32 @@ def _first_object(arr: np.ndarray) -> int | None:
     return int(c[good[0]]) if good.size else None
 
 
+def _chain_records(arr: np.ndarray, start: int, ends: np.ndarray, start_s: float) -> tuple[FrameBlock, int, str | None]:
+    """The frames of the object stream from ``start`` (``_object_chain``'s objects, parsed by
+    ``_stream_records``), where the unparsed rest starts, and a problem or None.
+
+    CAN records of one kind and size back to back from ``start`` (python-can's writer with
+    frames of one kind) are checked and parsed in one pass, slice by slice (``_records`` with
+    ``like``: each slice's headers compared with the first while its bytes are in the cache),
+    without searching the objects or listing their offsets; when a header differs, the
+    stream is chained as any other."""
+    claim = _uniform_claim(arr, start)
+    if claim is not None:
+        size, count = claim
+        rows = np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1))
+        header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
+        if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= size:
+            block = _records(rows, None, obj_type, version, obj_size, header_size, ends, start_s, like=rows[0])
+            if block is not None:
+                stop = start + count * size
+                if stop + 8 > arr.size:
+                    return block, stop, None
+                rest, stop, problem = _chain_records(arr, stop, ends, start_s)
+                return concatenate([block, rest]), stop, problem
+    offsets, stop, problem, run = _object_chain(arr, start)
+    return _stream_records(arr, offsets, ends, start_s, run), stop, problem
+
+
 def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int]:
     """The objects of the stream from ``start``: (their offsets, where the unparsed rest
     starts, a problem or None, how many of the first offsets are one run of objects of one
@@ -406,14 +429,12 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     kind (python-can's writer with frames of one kind): checked on a strided view, no
     search; None when they do not."""
     n = arr.size
-    if start + 16 > n or arr[start: start + 4].tobytes() != b"LOBJ":
+    claim = _uniform_claim(arr, start)
+    if claim is None:
         return None
-    size = int(arr[start + 8: start + 12].view("<u4")[0])
-    count = (n - start) // size if size >= 32 else 0
-    if count < 2:
-        return None
+    size, count = claim
     rows = np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1))
-    if not _same_headers(rows):
+    if not _same_headers(rows, rows[0]):
         return None
     if int(_headers(rows[:1])[4][0]) > size:
         return None
@@ -425,11 +446,22 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     return np.concatenate([offsets, rest]), stop, problem, count
 
 
-def _same_headers(rows: np.ndarray) -> bool:
-    """Whether every row starts with the 16 header bytes of the first, compared as two 8-byte
-    words one column at a time (five times faster than the (m, 2) comparison)."""
-    words = rows[:, :16].view("<u8")
-    return bool((words[:, 0] == words[0, 0]).all() and (words[:, 1] == words[0, 1]).all())
+def _uniform_claim(arr: np.ndarray, start: int) -> tuple[int, int] | None:
+    """(size, count) of the objects from ``start`` if they lie back to back at the first one's
+    size (at least two whole ones; not checked beyond the first's signature), else None."""
+    n = arr.size
+    if start + 16 > n or arr[start: start + 4].tobytes() != b"LOBJ":
+        return None
+    size = int(arr[start + 8: start + 12].view("<u4")[0])
+    count = (n - start) // size if size >= 32 else 0
+    return (size, count) if count >= 2 else None
+
+
+def _same_headers(rows: np.ndarray, like: np.ndarray) -> bool:
+    """Whether every row starts with the 16 header bytes of ``like`` (a row), compared as two
+    8-byte words one column at a time (five times faster than the (m, 2) comparison)."""
+    words, first = rows[:, :16].view("<u8"), like[:16].view("<u8")
+    return bool((words[:, 0] == first[0]).all() and (words[:, 1] == first[1]).all())
 
 
 def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
@@ -467,7 +499,7 @@ def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, star
     if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (known or (np.diff(offsets) == stride).all()):
         # objects back to back at one size: a strided view of the buffer, no copy
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
-        if known or _same_headers(rows):   # one kind of object
+        if known or _same_headers(rows, rows[0]):   # one kind of object
             header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
             if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
@@ -506,11 +538,13 @@ def _merged(parts: list[tuple[np.ndarray, FrameBlock]], m: int) -> FrameBlock:
     return FrameBlock(payload=payload, **fields)
 
 
-def _records(rows: np.ndarray, o: np.ndarray, obj_type: int, version: int, obj_size, header_size, ends: np.ndarray,
-             start_s: float) -> FrameBlock:
+def _records(rows: np.ndarray, o: np.ndarray | None, obj_type: int, version: int, obj_size, header_size,
+             ends: np.ndarray, start_s: float, like: np.ndarray | None = None) -> FrameBlock | None:
     """The FrameBlock of CAN objects of one type and header version whose bytes start each row
-    of ``rows``; ``o``: their offsets in the stream, ``obj_size`` and ``header_size``: their
-    header fields (arrays or one value for all).
+    of ``rows``; ``o``: their offsets in the stream (needed for CAN_FD_MESSAGE_64 only),
+    ``obj_size`` and ``header_size``: their header fields (arrays or one value for all);
+    ``like``: a row whose 16 header bytes every row must start with (``_same_headers``),
+    None (and nothing parsed) when one does not.
 
     ``SLICE_ROWS`` records at a time, each slice's fields written into the block's arrays:
     every field is a pass over the records' bytes, and a slice's bytes stay in the core's
@@ -523,8 +557,10 @@ def _records(rows: np.ndarray, o: np.ndarray, obj_type: int, version: int, obj_s
     data_of_slices = []
     for i in range(0, m, SLICE_ROWS):
         part = slice(i, i + SLICE_ROWS)
+        if like is not None and not _same_headers(rows[part], like):
+            return None
         _timestamps(rows[part], start_s, timestamp_s[part])
-        f_id, data, avail = _record_fields(obj_type, rows[part, d:], o[part], d, _part(obj_size, part),
+        f_id, data, avail = _record_fields(obj_type, rows[part, d:], _part(o, part), d, _part(obj_size, part),
                                            _part(header_size, part), ends, flags[part], dlc[part], length[part])
         np.bitwise_and(f_id, np.uint32(0x1FFFFFFF), out=can_id[part])
         flags[part] |= (f_id >> 31).astype(np.uint8) * EXTENDED     # bit 31: an extended ID (CAN_MSG_EXT)

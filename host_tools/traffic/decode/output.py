@@ -318,10 +318,14 @@ class _Member:
 
 
 def _npy_file(value: np.ndarray) -> bytes:
-    """The ``.npy`` file of ``value`` (``np.save``'s bytes)."""
+    """The ``.npy`` file of ``value``: ``np.save``'s bytes (tested), from numpy's public header
+    functions (half the time of ``write_array``: ~1 ms for a decode's 112 scalars)."""
+    if value.dtype.hasobject:
+        raise ValueError(f"{value.dtype}: an object array is not written (np.save's allow_pickle=False)")
     buffer = io.BytesIO()
-    np.lib.format.write_array(buffer, value, allow_pickle=False)
-    return buffer.getvalue()
+    header = np.lib.format.header_data_from_array_1_0(value)
+    np.lib.format.write_array_header_1_0(buffer, header)
+    return buffer.getvalue() + value.tobytes("A")    # ("A": Fortran order exactly when the header says so)
 
 
 def _npy_header(dtype: np.dtype, shape: tuple[int, ...]) -> bytes:

@@ -5,6 +5,7 @@ and the same as before the spool held them in memory (digests taken with the spo
 writer, main at 96f7f3e); the archive is byte for byte the one zipfile writes."""
 
 import hashlib
+import io
 import json
 import os
 import tempfile
@@ -208,6 +209,20 @@ def test_the_npz_is_byte_for_byte_the_archive_zipfile_writes(logs, tmp_path, mon
         assert all(info.compress_type == zipfile.ZIP_STORED for info in archive.infolist())
         assert len(archive.infolist()) > 100
     assert (tmp_path / "d.npz").read_bytes() == _as_zipfile_writes_it(tmp_path / "d.npz", tmp_path / "z.npz")
+
+
+@pytest.mark.parametrize("value", [np.asarray(3.5), np.asarray("ImuClassicX"), np.arange(7), np.zeros((0, 3)),
+                                   np.array(["lost", "crc"]), np.ones((2, 3), bool), np.arange(12.0).reshape(3, 4).T,
+                                   np.arange(12).reshape(3, 4)[:, ::2], np.asarray(2**40, np.int64)])
+def test_a_scalar_member_is_np_saves_file(value):
+    saved = io.BytesIO()
+    np.save(saved, value, allow_pickle=False)
+    assert output._npy_file(value) == saved.getvalue()
+
+
+def test_an_object_array_is_refused_as_np_save_refuses_it():
+    with pytest.raises(ValueError, match="object"):
+        output._npy_file(np.array([None, 1], dtype=object))
 
 
 def test_short_writes_are_carried_on_until_every_byte_is_written(tmp_path, monkeypatch):

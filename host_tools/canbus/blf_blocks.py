@@ -35,9 +35,12 @@ object chain, checked for all objects at once; the fields are then gathered with
 array indexing (a run of objects of one size and kind, python-can's writer with frames
 of one kind, as a strided view of the data, no search and no copy). Where the check
 fails (a payload that happens to hold ``LOBJ``, an odd object), the chain is walked
-object by object with python-can's rules. Three stages run on threads of their own
-(``canbus.prefetch``): the file and zlib, the object stream, and the caller (the
-decoder); zlib and numpy release the GIL, so on two cores they overlap.
+object by object with python-can's rules. The file and zlib run on a thread of their
+own (``canbus.prefetch``), a few containers ahead; the object stream is parsed in the
+caller's thread (the decoder's). zlib releases the GIL, so on two cores it runs beside
+the parse and the decoder. (The parse on a third thread was slower: it and the decoder
+contend for the GIL and two cores, 0.142 against 0.124 s median for a 10-minute log,
+session 5, ``/tmp/s5/ab.sh``.)
 
 Damage (issue 16): a container zlib rejects, or whose object chain breaks, is skipped
 and recorded in ``damaged`` (the reader finds the first whole object of the next
@@ -61,24 +64,27 @@ import numpy as np
 from zlib_ng import zlib_ng
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError
+from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.canbus.prefetch import prefetch
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
 OBJ_HEADER_BASE = struct.Struct("<4sHHLL")             # signature, header size, version, size, type
-LOG_CONTAINER = 10
+LOG_CONTAINER = struct.Struct("<H6xL4x")               # python-can's: compression method, uncompressed size
+LOG_CONTAINER_TYPE = 10
 CAN_MESSAGE, CAN_ERROR_EXT, CAN_MESSAGE2, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64 = 1, 73, 86, 100, 101
 NO_COMPRESSION, ZLIB_DEFLATE = 0, 2
 CAN_MSG_EXT = 0x80000000
 CAN_FD_DLC = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)  # python-can util
 # record size after the object headers, per type (python-can's CAN_MSG_STRUCT and friends)
 RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MESSAGE: 84, CAN_FD_MESSAGE_64: 40}
+CLASSIC_RECORDS = (CAN_MESSAGE, CAN_MESSAGE2, CAN_ERROR_EXT)   # at most 8 data bytes
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together (the first groups smaller: see _blocks)
 FIRST_GROUP_BYTES = 1 << 20
 CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
-BLOCK_QUEUE = 2             # blocks parsed ahead of the caller
 _DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
+SLICE_ROWS = 16384          # records parsed together (see _records): 768 KiB of CAN_MESSAGE objects
+MAX_SIZE_HINT = 16 << 20    # a larger stated container size (a damaged field) is not allocated up front
 _LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
 
 
@@ -91,10 +97,21 @@ def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
         return 0
 
 
-def inflate(data) -> bytes:
+def inflate(data, size: int = 0) -> bytes:
     """A container's zlib data as python-can reads it, ``zlib.decompressobj().decompress(data)``
     (as far as the data goes when it is cut short), by zlib-ng: the same output and errors
-    (zlib_ng.error, with zlib's text), about 1.5x faster."""
+    (zlib_ng.error, with zlib's text), about 1.5x faster.
+
+    ``size``: the container's stated uncompressed size. A whole stream is inflated by one
+    ``decompress`` into a buffer of that size (the same bytes: both stop at the stream's end;
+    10 % faster than letting the output buffer grow, measured on python-can's 128 KiB
+    containers); a stream ``decompress`` refuses (cut short, damaged) is inflated again as
+    python-can does, so its partial output and its errors stay python-can's."""
+    if 0 < size <= MAX_SIZE_HINT:
+        try:
+            return zlib_ng.decompress(data, 15, size)
+        except zlib_ng.error:
+            pass
     return zlib_ng.decompressobj().decompress(data)
 
 
@@ -115,8 +132,7 @@ class BlfBlocks:
     """Iterate a .blf file as FrameBlocks (see the module docstring).
 
     ``follow``: wait for a file still being written (``Follow``); ``damaged``: the
-    skipped stretches, filled while iterating; ``frames``: frames parsed so far (the
-    parse runs up to ``BLOCK_QUEUE`` blocks ahead of the caller).
+    skipped stretches, filled while iterating; ``frames``: frames yielded so far.
     """
 
     def __init__(self, path: str | Path, follow: Follow | None = None, group_bytes: int = GROUP_BYTES):
@@ -134,8 +150,8 @@ class BlfBlocks:
         self._pending_bytes = 0
 
     def __iter__(self) -> Iterator[FrameBlock]:
-        # three stages on their own threads: the file and zlib, the object stream, the caller
-        return prefetch(self._blocks(), BLOCK_QUEUE)
+        # the file and zlib on a thread of their own; the object stream in the caller's thread
+        return self._blocks()
 
     # -- the object stream: containers' data to FrameBlocks -------------------------
     def _blocks(self) -> Iterator[FrameBlock]:
@@ -202,7 +218,7 @@ class BlfBlocks:
                 cut = len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4
                 if cut and (yield from self._wait()):
                     continue
-                if obj_type == LOG_CONTAINER:
+                if obj_type == LOG_CONTAINER_TYPE:
                     yield from self._container(pos, body, cut)
                 if cut:
                     yield _CUT, pos, f"BLF container at byte {pos} cut short (recorder killed or file truncated)"
@@ -246,7 +262,7 @@ class BlfBlocks:
                 if at + OBJ_HEADER_BASE.size > len(data):
                     break
                 _, header_size, version, obj_size, obj_type = OBJ_HEADER_BASE.unpack_from(data, at)
-                if obj_type == LOG_CONTAINER and header_size == OBJ_HEADER_BASE.size and obj_size >= 32:
+                if obj_type == LOG_CONTAINER_TYPE and header_size == OBJ_HEADER_BASE.size and obj_size >= 32:
                     return offset + at
                 at = data.find(b"LOBJ", at + 1)
             keep = min(len(data), OBJ_HEADER_BASE.size + 3)
@@ -264,13 +280,13 @@ class BlfBlocks:
             if not cut:
                 yield "container", pos, f"BLF container at byte {pos}: {len(body)}-byte container header"
             return
-        method = int.from_bytes(body[:2], "little")
-        data = memoryview(body)[16:]
+        method, size = LOG_CONTAINER.unpack_from(body)
+        data = memoryview(body)[LOG_CONTAINER.size:]
         if method == NO_COMPRESSION:
             yield _DATA, pos, data
         elif method == ZLIB_DEFLATE:
             try:
-                yield _DATA, pos, inflate(data)
+                yield _DATA, pos, inflate(data, size)
             except zlib_ng.error as exc:
                 yield "container", pos, f"BLF container at byte {pos}: zlib: {exc}"
         # else python-can warns "Unknown compression method" and skips it
@@ -291,12 +307,11 @@ class BlfBlocks:
             if start is None:
                 self._tail = b""
                 return
-        offsets, stop, problem, run = _object_chain(arr, start)
+        block, stop, problem = _chain_records(arr, start, ends, self._start_s)
         if problem is not None:
             # the chain breaks inside the container holding byte ``stop``: skip the rest of it
             k = int(np.searchsorted(ends, stop, side="right"))
             k = min(k, len(parts) - 1)
-            block = _stream_records(arr, offsets, ends, self._start_s, run)
             yield from self._emit(block)
             self._damage(at[k], "container", f"BLF container at byte {at[k]}: {problem}")
             rest = parts[k + 1:]
@@ -307,7 +322,7 @@ class BlfBlocks:
                 yield from self._flush()
             return
         self._tail = buf[stop:]
-        yield from self._emit(_stream_records(arr, offsets, ends, self._start_s, run))
+        yield from self._emit(block)
 
     def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:
         if len(block):
@@ -355,6 +370,32 @@ def _first_object(arr: np.ndarray) -> int | None:
     return int(c[good[0]]) if good.size else None
 
 
+def _chain_records(arr: np.ndarray, start: int, ends: np.ndarray, start_s: float) -> tuple[FrameBlock, int, str | None]:
+    """The frames of the object stream from ``start`` (``_object_chain``'s objects, parsed by
+    ``_stream_records``), where the unparsed rest starts, and a problem or None.
+
+    CAN records of one kind and size back to back from ``start`` (python-can's writer with
+    frames of one kind) are checked and parsed in one pass, slice by slice (``_records`` with
+    ``like``: each slice's headers compared with the first while its bytes are in the cache),
+    without searching the objects or listing their offsets; when a header differs, the
+    stream is chained as any other."""
+    claim = _uniform_claim(arr, start)
+    if claim is not None:
+        size, count = claim
+        rows = np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1))
+        header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
+        if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= size:
+            block = _records(rows, None, obj_type, version, obj_size, header_size, ends, start_s, like=rows[0])
+            if block is not None:
+                stop = start + count * size
+                if stop + 8 > arr.size:
+                    return block, stop, None
+                rest, stop, problem = _chain_records(arr, stop, ends, start_s)
+                return concatenate([block, rest]), stop, problem
+    offsets, stop, problem, run = _object_chain(arr, start)
+    return _stream_records(arr, offsets, ends, start_s, run), stop, problem
+
+
 def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int]:
     """The objects of the stream from ``start``: (their offsets, where the unparsed rest
     starts, a problem or None, how many of the first offsets are one run of objects of one
@@ -388,14 +429,12 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     kind (python-can's writer with frames of one kind): checked on a strided view, no
     search; None when they do not."""
     n = arr.size
-    if start + 16 > n or arr[start: start + 4].tobytes() != b"LOBJ":
+    claim = _uniform_claim(arr, start)
+    if claim is None:
         return None
-    size = int(arr[start + 8: start + 12].view("<u4")[0])
-    count = (n - start) // size if size >= 32 else 0
-    if count < 2:
-        return None
+    size, count = claim
     rows = np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1))
-    if not _same_headers(rows):
+    if not _same_headers(rows, rows[0]):
         return None
     if int(_headers(rows[:1])[4][0]) > size:
         return None
@@ -407,11 +446,22 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     return np.concatenate([offsets, rest]), stop, problem, count
 
 
-def _same_headers(rows: np.ndarray) -> bool:
-    """Whether every row starts with the 16 header bytes of the first, compared as two 8-byte
-    words one column at a time (five times faster than the (m, 2) comparison)."""
-    words = rows[:, :16].view("<u8")
-    return bool((words[:, 0] == words[0, 0]).all() and (words[:, 1] == words[0, 1]).all())
+def _uniform_claim(arr: np.ndarray, start: int) -> tuple[int, int] | None:
+    """(size, count) of the objects from ``start`` if they lie back to back at the first one's
+    size (at least two whole ones; not checked beyond the first's signature), else None."""
+    n = arr.size
+    if start + 16 > n or arr[start: start + 4].tobytes() != b"LOBJ":
+        return None
+    size = int(arr[start + 8: start + 12].view("<u4")[0])
+    count = (n - start) // size if size >= 32 else 0
+    return (size, count) if count >= 2 else None
+
+
+def _same_headers(rows: np.ndarray, like: np.ndarray) -> bool:
+    """Whether every row starts with the 16 header bytes of ``like`` (a row), compared as two
+    8-byte words one column at a time (five times faster than the (m, 2) comparison)."""
+    words, first = rows[:, :16].view("<u8"), like[:16].view("<u8")
+    return bool((words[:, 0] == first[0]).all() and (words[:, 1] == first[1]).all())
 
 
 def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
@@ -449,7 +499,7 @@ def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, star
     if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (known or (np.diff(offsets) == stride).all()):
         # objects back to back at one size: a strided view of the buffer, no copy
         rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
-        if known or _same_headers(rows):   # one kind of object
+        if known or _same_headers(rows, rows[0]):   # one kind of object
             header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
             if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= stride:
                 return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
@@ -488,36 +538,75 @@ def _merged(parts: list[tuple[np.ndarray, FrameBlock]], m: int) -> FrameBlock:
     return FrameBlock(payload=payload, **fields)
 
 
-def _records(rows: np.ndarray, o: np.ndarray, obj_type: int, version: int, obj_size, header_size, ends: np.ndarray,
-             start_s: float) -> FrameBlock:
+def _records(rows: np.ndarray, o: np.ndarray | None, obj_type: int, version: int, obj_size, header_size,
+             ends: np.ndarray, start_s: float, like: np.ndarray | None = None) -> FrameBlock | None:
     """The FrameBlock of CAN objects of one type and header version whose bytes start each row
-    of ``rows``; ``o``: their offsets in the stream, ``obj_size`` and ``header_size``: their
-    header fields (arrays or one value for all)."""
+    of ``rows``; ``o``: their offsets in the stream (needed for CAN_FD_MESSAGE_64 only),
+    ``obj_size`` and ``header_size``: their header fields (arrays or one value for all);
+    ``like``: a row whose 16 header bytes every row must start with (``_same_headers``),
+    None (and nothing parsed) when one does not.
+
+    ``SLICE_ROWS`` records at a time, each slice's fields written into the block's arrays:
+    every field is a pass over the records' bytes, and a slice's bytes stay in the core's
+    cache for all of them."""
+    m, d = len(rows), (32 if version == 1 else 40)
+    timestamp_s, can_id, flags = np.empty(m, np.float64), np.empty(m, np.uint32), np.empty(m, np.uint8)
+    dlc, length = np.empty(m, np.int64), np.empty(m, np.int64)
+    # classic data (at most 8 bytes, nearly always some frame's 8) filled in the same pass, FD's after it
+    payload = np.empty((m, 8), np.uint8) if obj_type in CLASSIC_RECORDS else None
+    data_of_slices = []
+    for i in range(0, m, SLICE_ROWS):
+        part = slice(i, i + SLICE_ROWS)
+        if like is not None and not _same_headers(rows[part], like):
+            return None
+        _timestamps(rows[part], start_s, timestamp_s[part])
+        f_id, data, avail = _record_fields(obj_type, rows[part, d:], _part(o, part), d, _part(obj_size, part),
+                                           _part(header_size, part), ends, flags[part], dlc[part], length[part])
+        np.bitwise_and(f_id, np.uint32(0x1FFFFFFF), out=can_id[part])
+        flags[part] |= (f_id >> 31).astype(np.uint8) * EXTENDED     # bit 31: an extended ID (CAN_MSG_EXT)
+        if payload is not None:
+            _fill_payload(payload[part], data, length[part], avail)
+        else:
+            data_of_slices.append((part, data, avail))
+    width = int(length.max()) if m else 0    # the payload is as wide as the longest data
+    if payload is None:
+        payload = np.empty((m, width), np.uint8)
+        for part, data, avail in data_of_slices:
+            _fill_payload(payload[part], data, length[part], avail)
+    elif width < 8:
+        payload = np.ascontiguousarray(payload[:, :width])
+    return FrameBlock(timestamp_s, can_id, flags, dlc, length, payload)
+
+
+def _part(values, part: slice):
+    """``values[part]``, or ``values`` when it is one value for all rows."""
+    return values if np.ndim(values) == 0 else values[part]
+
+
+def _timestamps(rows: np.ndarray, start_s: float, out: np.ndarray) -> None:
+    """``out``: the objects' times, python-can's: the integer timestamp times 1e-5 s (flags == 1)
+    or 1e-9 s (exact below 2**53, by ``Decimal`` above), plus the file's start time."""
     ts = _field(rows, 24, "<u8")
     ten_us = _field(rows, 16, "<u4") == 1
-    rel = ts.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
-    for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
-        rel[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
-    d = 32 if version == 1 else 40
-    f_id, f_flags, dlc, length, data, avail = _record_fields(obj_type, rows[:, d:], o, d, obj_size, header_size, ends)
-    can_id, flags = np.asarray(f_id, np.uint32), np.array(f_flags, np.uint8)
-    dlc, length = np.asarray(dlc, np.int64), np.asarray(length, np.int64)
-    flags |= ((can_id & np.uint32(CAN_MSG_EXT)) != 0).view(np.uint8) * EXTENDED
-    return FrameBlock(rel + start_s, can_id & np.uint32(0x1FFFFFFF), flags, dlc, length, _payload(data, length, avail))
+    np.divide(ts, np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9, out=out)
+    if len(ts) and int(ts.max()) >= EXACT_FLOAT_LIMIT:
+        for i in np.flatnonzero(ts >= EXACT_FLOAT_LIMIT).tolist():
+            out[i] = float(Decimal(int(ts[i])) * (Decimal("1e-5") if ten_us[i] else Decimal("1e-9")))
+    out += start_s
 
 
-def _payload(data: np.ndarray, length: np.ndarray, avail: np.ndarray) -> np.ndarray:
-    """(m, the longest ``length``) bytes: row i's first min(avail, length) bytes of ``data``, zeros after."""
-    width = int(length.max()) if length.size else 0
-    avail = np.minimum(avail, length)
-    have = min(data.shape[1], width)
-    if have == width and (avail.size == 0 or avail.min() >= width):
+def _fill_payload(out: np.ndarray, data: np.ndarray, length: np.ndarray, avail: np.ndarray) -> None:
+    """``out`` (m, w): row i's first min(avail, length) bytes of ``data`` (at least w wide), zeros after."""
+    width = out.shape[1]
+    if avail is not length:
+        avail = np.minimum(avail, length)
+    if avail.size == 0 or avail.min() >= width:
         if width == 8:    # copied as one 8-byte word a row: twice as fast as byte by byte
-            return np.ascontiguousarray(data[:, :8].view("<u8")).view(np.uint8)
-        return np.ascontiguousarray(data[:, :width])
-    out = np.zeros((len(data), width), np.uint8)
-    out[:, :have] = np.where(np.arange(have) < avail[:, None], data[:, :have], 0)
-    return out
+            out.view("<u8")[:, 0] = data[:, :8].view("<u8")[:, 0]
+        else:
+            out[:] = data[:, :width]
+    else:
+        out[:] = np.where(np.arange(width) < avail[:, None], data[:, :width], 0)
 
 
 def _fd_dlc(code: np.ndarray) -> np.ndarray:
@@ -526,42 +615,50 @@ def _fd_dlc(code: np.ndarray) -> np.ndarray:
     return np.where(code <= 15, CAN_FD_DLC[np.minimum(code, 15)], 64)
 
 
-def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: int, obj_size: np.ndarray,
-                   header_size: np.ndarray, ends: np.ndarray):
-    """(ID, flags, dlc, length, data bytes, bytes of them from the file) of records of one type.
+def _record_fields(obj_type: int, rec: np.ndarray, obj_at: np.ndarray, headers: int, obj_size, header_size,
+                   ends: np.ndarray, flags: np.ndarray, dlc: np.ndarray, length: np.ndarray):
+    """(ID, data bytes, bytes of them from the file) of records of one type; their flags, dlc and
+    data length written into ``flags``, ``dlc`` and ``length``.
 
     ``rec``: rows starting at the record (``headers`` bytes into each object); ``obj_at``,
     ``obj_size``, ``header_size``: each object's offset in the stream, size and header size
     field; ``ends``: where each container's data ends in the stream."""
     if obj_type in (CAN_MESSAGE, CAN_MESSAGE2):        # channel H, flags B, dlc B, id L, data 8s
-        bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1").astype(np.int64)
-        remote = bus_flags >> 7
-        flags = remote * REMOTE | (~bus_flags & 1) * RX
-        length = np.minimum(code, 8)
-        if remote.any():
-            length[remote.view(bool)] = 0
-        return _field(rec, 4, "<u4"), flags, code, length, rec[:, 8:16], length
+        bus_flags, code = _field(rec, 2, "u1"), _field(rec, 3, "u1")
+        np.right_shift(bus_flags, 7, out=flags)         # 0x80: remote
+        flags *= REMOTE
+        flags |= (~bus_flags & 1) * RX                  # 0x01: sent
+        dlc[:] = code
+        np.minimum(code, 8, out=length)
+        if len(rec) and int(bus_flags.max()) >= 0x80:
+            length[bus_flags >= 0x80] = 0
+        return _field(rec, 4, "<u4"), rec[:, 8:16], length
     if obj_type == CAN_ERROR_EXT:                       # channel H, length H, flags L, ecc B, pos B, dlc B, x,
-        code = _field(rec, 10, "u1").astype(np.int64)  # frame length L, id L, ext flags H, 2x, data 8s
-        length = np.minimum(code, 8)
-        return _field(rec, 16, "<u4"), np.full(len(rec), ERROR | RX), code, length, rec[:, 24:32], length
+        code = _field(rec, 10, "u1")                    # frame length L, id L, ext flags H, 2x, data 8s
+        flags[:] = ERROR | RX
+        dlc[:] = code
+        np.minimum(code, 8, out=length)
+        return _field(rec, 16, "<u4"), rec[:, 24:32], length
     if obj_type == CAN_FD_MESSAGE:                      # channel H, flags B, dlc B, id L, frame length L,
         bus_flags, fd_flags = _field(rec, 2, "u1"), _field(rec, 13, "u1")  # bit count B, FD flags B, valid B,
         remote = (bus_flags & 0x80) != 0                                   # 5x, data 64s
-        flags = (np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX) | np.where(fd_flags & 1, FD, 0)
-                 | np.where(fd_flags & 2, BRS, 0) | np.where(fd_flags & 4, ESI, 0))
-        length = np.where(remote, 0, np.minimum(_field(rec, 14, "u1"), 64))
-        return _field(rec, 4, "<u4"), flags, _fd_dlc(_field(rec, 3, "u1")), length, rec[:, 20:84], length
+        flags[:] = (np.where(remote, REMOTE, 0) | np.where(bus_flags & 0x01, 0, RX) | np.where(fd_flags & 1, FD, 0)
+                    | np.where(fd_flags & 2, BRS, 0) | np.where(fd_flags & 4, ESI, 0))
+        length[:] = np.where(remote, 0, np.minimum(_field(rec, 14, "u1"), 64))
+        dlc[:] = _fd_dlc(_field(rec, 3, "u1"))
+        return _field(rec, 4, "<u4"), rec[:, 20:84], length
     # CAN_FD_MESSAGE_64: channel B, dlc B, valid B, tx count B, id L, frame length L, flags L, 2 bit rates L,
     # 2 time offsets L, bit count H, direction B, ext data offset B, crc L; then the data
     fd_flags, valid = _field(rec, 12, "<u4"), _field(rec, 2, "u1").astype(np.int64)
     remote = (fd_flags & 0x0010) != 0
-    flags = (np.where(remote, REMOTE, 0) | np.where(_field(rec, 34, "u1") != 0, 0, RX)
-             | np.where(fd_flags & 0x1000, FD, 0) | np.where(fd_flags & 0x2000, BRS, 0)
-             | np.where(fd_flags & 0x4000, ESI, 0))
+    flags[:] = (np.where(remote, REMOTE, 0) | np.where(_field(rec, 34, "u1") != 0, 0, RX)
+                | np.where(fd_flags & 0x1000, FD, 0) | np.where(fd_flags & 0x2000, BRS, 0)
+                | np.where(fd_flags & 0x4000, ESI, 0))
     ext_offset = _field(rec, 35, "u1").astype(np.int64)
-    field = np.minimum(valid, np.where(ext_offset != 0, ext_offset, obj_size) - header_size.astype(np.int64) - 40)
+    field = np.minimum(valid, np.where(ext_offset != 0, ext_offset, obj_size) - np.asarray(header_size, np.int64) - 40)
     # python-can slices the data of the container parse that holds the object's end
     container_end = ends[np.minimum(np.searchsorted(ends, obj_at + obj_size), ends.size - 1)]
     avail = np.clip(np.minimum(field, container_end - (obj_at + headers + 40)), 0, None)
-    return _field(rec, 4, "<u4"), flags, _fd_dlc(_field(rec, 1, "u1")), np.where(remote, 0, valid), rec[:, 40:], avail
+    dlc[:] = _fd_dlc(_field(rec, 1, "u1"))
+    length[:] = np.where(remote, 0, valid)
+    return _field(rec, 4, "<u4"), rec[:, 40:], avail

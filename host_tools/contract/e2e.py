@@ -183,21 +183,27 @@ def batch_frame_crc(frame_id: int, payloads: np.ndarray) -> np.ndarray:
     n, length = payloads.shape
     crc = _crc_class(length)
     tables = _pair_tables(crc, length)
-    out = np.full(n, frame_crc(frame_id, bytes(length)), tables.dtype)
+    out = np.full(n, _zero_frame_crc(frame_id, length), tables.dtype)
     if n == 0:
         return out
     if length % 2:   # an odd length: a zero byte after the last one adds nothing (its table is zero)
         payloads = np.concatenate([payloads, np.zeros((n, 1), np.uint8)], axis=1)
     pairs = np.ascontiguousarray(payloads).view("<u2")   # (n, pairs): bytes 2j | 2j + 1 << 8
     rows = max(1, CRC_BLOCK_BYTES // length)
-    index = np.empty(min(n, rows), np.intp)
+    index, looked = np.empty(min(n, rows), np.intp), np.empty(min(n, rows), tables.dtype)
     for start in range(0, n, rows):   # a block of rows at a time, its bytes in cache across the look-ups
         block, crcs = pairs[start: start + rows], out[start: start + rows]
-        block_index = index[: len(block)]
+        block_index, block_looked = index[: len(block)], looked[: len(block)]
         for j in range(crc.bytewidth() // 2, tables.shape[0]):   # (CRC-16: pair 0 is the stored Crc)
             np.copyto(block_index, block[:, j])
-            crcs ^= tables[j][block_index]
+            crcs ^= np.take(tables[j], block_index, out=block_looked, mode="clip")   # (in range: no copy of out)
     return out
+
+
+@lru_cache(maxsize=None)
+def _zero_frame_crc(frame_id: int, length: int) -> int:
+    """:func:`frame_crc` of a ``length``-byte frame of zero bytes (``batch_frame_crc``'s start)."""
+    return frame_crc(frame_id, bytes(length))
 
 
 def batch_stored_crc(payloads: np.ndarray) -> np.ndarray:

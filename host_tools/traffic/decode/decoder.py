@@ -188,7 +188,7 @@ class LogDecoder:
         self.runs: list[tuple[int, ImuAssembler | None]] = []   # (first IMU row, assembler) of each ended run
         self.run_start_row = 0
         self._last_sync: tuple[int, int] | None = None   # (frame index, SampleCounter) of the last intact ImuSync
-        self._pending: list[tuple[FrameBlock, np.ndarray]] = []
+        self._pending: list[tuple[FrameBlock, range | np.ndarray]] = []
         self._in_chunk = 0
         self._chunk_at_least = FIRST_CHUNK_FRAMES
 
@@ -199,12 +199,13 @@ class LogDecoder:
         processed before it propagates."""
         try:
             for block in blocks:
-                index = self.frame_index + np.arange(len(block), dtype=np.int64)
+                # the frame indices: a range while they are consecutive (no array to build and join)
+                index: range | np.ndarray = range(self.frame_index, self.frame_index + len(block))
                 self.frame_index += len(block)
                 error = block.has(ERROR)
                 if error.any():
                     self.summary.error_frames += int(np.count_nonzero(error))
-                    block, index = block.take(~error), index[~error]
+                    block, index = block.take(~error), np.arange(index.start, index.stop, dtype=np.int64)[~error]
                 while len(block):
                     cut = self._reboot_cut(block, index)
                     if cut is None:
@@ -217,7 +218,7 @@ class LogDecoder:
             self.summary.frames_read = self.frame_index
             self._flush()
 
-    def _feed(self, block: FrameBlock, index: np.ndarray) -> None:
+    def _feed(self, block: FrameBlock, index: range | np.ndarray) -> None:
         """Gather frames into chunks of at most ``CHUNK_FRAMES``, processing each full one,
         and at the end of a block the frames gathered once they are at least the chunk size
         of the moment (``FIRST_CHUNK_FRAMES``, doubled at each chunk up to ``CHUNK_FRAMES``):
@@ -241,7 +242,7 @@ class LogDecoder:
             self._process(*_joined(pending))
 
     # -- device reboots -------------------------------------------------------
-    def _reboot_cut(self, block: FrameBlock, index: np.ndarray) -> int | None:
+    def _reboot_cut(self, block: FrameBlock, index: range | np.ndarray) -> int | None:
         """Where in ``block`` the device's next run starts, or None: an intact ImuSync whose
         SampleCounter is well behind the one before (a reboot, or a log appended to itself).
 
@@ -290,7 +291,7 @@ class LogDecoder:
         self.state = {m.name: _MessageState() for m in self.messages}
         self.imu, self.latest_sync, self.carry, self.carry_bad = None, None, {}, {}
 
-    def _process(self, block: FrameBlock, index: np.ndarray) -> None:
+    def _process(self, block: FrameBlock, index: range | np.ndarray) -> None:
         """One chunk: integrity and decoding per message, the IMU stream, the spool."""
         keys = block.arbitration_id   # uint32: 29-bit IDs, and bit 31 for the extended ones
         extended = block.has(EXTENDED)
@@ -616,7 +617,7 @@ def _rows_by_key(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
     """(key, the rows that have it, in order) of every key, in order of first appearance.
     A few small keys (11-bit IDs) one pass each; else one stable sort."""
     if keys.size and 0 <= keys.min() and keys.max() < 1 << 16:
-        unique = np.flatnonzero(np.bincount(keys))
+        unique = np.flatnonzero(np.bincount(keys.astype(np.uint16)))   # (counted twice as fast as uint32)
         if unique.size <= FEW_KEYS:
             groups = [(int(key), np.flatnonzero(keys == key)) for key in unique.tolist()]
             return sorted(groups, key=lambda group: int(group[1][0]))
@@ -640,12 +641,12 @@ def _decoded(layout: MessageLayout, payloads: np.ndarray, index: np.ndarray, tim
 class _ChunkFrames:
     """The frames of one chunk, gathered message by message (``gather``)."""
 
-    def __init__(self, block: FrameBlock, index: np.ndarray):
+    def __init__(self, block: FrameBlock, index: range | np.ndarray):
         self.block, self.index = block, index
         n = len(index)
-        self.first_index = int(index[0]) if n else 0
+        self.first_index = index.start if isinstance(index, range) else int(index[0]) if n else 0
         # frame indices increase: consecutive ones are the first + the row (an addition, no gather)
-        self.consecutive = n == 0 or int(index[-1]) - self.first_index == n - 1
+        self.consecutive = isinstance(index, range) or n == 0 or int(index[-1]) - self.first_index == n - 1
         self.length = int(block.length[0]) if n and block.length.min() == block.length.max() else None
         self._items: dict[int, np.ndarray] = {}
 
@@ -732,11 +733,16 @@ def _compiled(db) -> CompiledDbc:
     return db if isinstance(db, CompiledDbc) else CompiledDbc.from_database(db)
 
 
-def _joined(pieces: list[tuple[FrameBlock, np.ndarray]]) -> tuple[FrameBlock, np.ndarray]:
-    """One block (and its frame indices) of the pieces of a chunk."""
+def _joined(pieces: list[tuple[FrameBlock, range | np.ndarray]]) -> tuple[FrameBlock, range | np.ndarray]:
+    """One block (and its frame indices: a range when they are consecutive) of the pieces of a chunk."""
     if len(pieces) == 1:
         return pieces[0]
-    return concatenate([b for b, _ in pieces]), np.concatenate([i for _, i in pieces])
+    indices = [i for _, i in pieces]
+    if all(isinstance(i, range) for i in indices) and all(a.stop == b.start for a, b in zip(indices, indices[1:])):
+        index: range | np.ndarray = range(indices[0].start, indices[-1].stop)
+    else:
+        index = np.concatenate([np.asarray(i, dtype=np.int64) for i in indices])
+    return concatenate([b for b, _ in pieces]), index
 
 
 def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:

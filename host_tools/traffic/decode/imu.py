@@ -61,7 +61,7 @@ class ImuAssembler:
             self.pending[name] = {k: v[n:] for k, v in table.items()} if n < len(table["full"]) else {}
         counters = [ready[n]["full"] for n in self.names]   # each strictly increasing
         complete = counters[0]
-        if all(np.array_equal(c, complete) for c in counters[1:]):   # every frame of every sample here
+        if all(_same_counters(c, complete) for c in counters[1:]):   # every frame of every sample here
             rows = ready   # (nothing kept of them here: even an empty view would hold the chunk's counters)
         else:
             for c in counters[1:]:
@@ -121,6 +121,14 @@ class ImuAssembler:
             out.append(steps)
         self.angle_last = (outer[-1], inner[-1], out[0][-1], out[1][-1])
         return out[0], out[1]
+
+
+def _same_counters(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two strictly increasing arrays of integers are equal: at once when both run
+    without a hole from the same first to the same last value (then both are that range)."""
+    if a.size == b.size and a.size and a[0] == b[0] and a[-1] == b[-1] and a[-1] - a[0] == a.size - 1:
+        return True
+    return np.array_equal(a, b)
 
 
 def _gap_rows(counters: Iterable[np.ndarray], crc: np.ndarray, partial: np.ndarray):

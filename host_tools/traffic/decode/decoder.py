@@ -342,27 +342,34 @@ class LogDecoder:
             self._count_backward(state, times[carried:])
         new_payloads, new_index = payloads[carried:], index[carried:]
         valid = batch_crc_ok(layout.frame_id, new_payloads)
-        counts.crc_errors += len(valid) - int(np.count_nonzero(valid))
-        bad_index = new_index[~valid]
+        intact = int(np.count_nonzero(valid))
+        counts.crc_errors += len(valid) - intact
+        bad_index = new_index[~valid] if intact < len(valid) else new_index[:0]
         if self.allowed[layout.name]:
             in_range = rows_within_tables(layout, new_payloads, self.allowed[layout.name])
-            counts.range_errors += int(np.count_nonzero(valid & ~in_range))   # passed the CRC by chance: corrupt
+            out_of_range = int(np.count_nonzero(valid & ~in_range))   # passed the CRC by chance: corrupt
+            counts.range_errors += out_of_range
             valid &= in_range
+            intact -= out_of_range
+        every_row = intact == len(valid)
         counter_signal = layout.signal("Counter")
         counter = counter_signal.decode(payloads)   # held-back rows too: the table's Counter when all are kept
-        valid_counter = _rows_of(valid, counter[carried:])[0]
+        valid_counter = counter[carried:] if every_row else counter[carried:][valid]
         check = check_counters(valid_counter, 1 << counter_signal.length, previous=state.last_counter)
-        repeated = check.repeated
         if valid_counter.size:
             state.last_counter = int(valid_counter[-1])
-        counts.counter_errors += int(np.count_nonzero(check.errors))
-        counts.repeated += int(np.count_nonzero(repeated))
+        errors = int(np.count_nonzero(check.errors))
+        counts.counter_errors += errors
         keep = valid
-        if repeated.any():
-            keep = valid.copy()
-            keep[np.flatnonzero(valid)[repeated]] = False
+        if errors:   # (a repeated Counter is an error: none repeated without one)
+            repeated = check.repeated
+            counts.repeated += int(np.count_nonzero(repeated))
+            if repeated.any():
+                keep = valid.copy()
+                keep[np.flatnonzero(valid)[repeated]] = False
+                every_row = False
         counts.kept += int(np.count_nonzero(keep))
-        if keep.all():
+        if every_row:
             return _decoded(layout, payloads, index, times, {"Counter": counter}), bad_index, carried
         payloads, index, times = frames.gather(rows[keep], layout.length, held)   # (the rare chunk: again)
         return _decoded(layout, payloads, index, times), bad_index, carried

@@ -29,18 +29,20 @@ quotient, which is what python-can's ``float(Decimal(ts) * Decimal("1e-9"))`` gi
 (larger ones are computed with ``Decimal`` row by row).
 
 How it is fast: the containers of a group (``GROUP_BYTES`` of data) are decompressed
-and joined; every ``LOBJ`` in the joined data is found with numpy, and when each one
-starts where the one before it ends (up to python-can's 4 padding bytes) that is the
-object chain, checked for all objects at once; the fields are then gathered with
-array indexing (a run of objects of one size and kind, python-can's writer with frames
-of one kind, as a strided view of the data, no search and no copy). Where the check
-fails (a payload that happens to hold ``LOBJ``, an odd object), the chain is walked
-object by object with python-can's rules. The file and zlib run on a thread of their
-own (``canbus.prefetch``), a few containers ahead; the object stream is parsed in the
-caller's thread (the decoder's). zlib releases the GIL, so on two cores it runs beside
-the parse and the decoder. (The parse on a third thread was slower: it and the decoder
-contend for the GIL and two cores, 0.142 against 0.124 s median for a 10-minute log,
-session 5, ``/tmp/s5/ab.sh``.)
+and joined; a run of CAN records of one kind and size back to back (python-can's writer
+with frames of one kind) is checked and parsed as a strided view of the data, in slices
+that stay in the core's cache for all their fields, with no search; otherwise every
+``LOBJ`` in the joined data is found with numpy, and when each one starts where the one
+before it ends (up to python-can's 4 padding bytes) that is the object chain, checked for
+all objects at once, the fields then gathered with array indexing. Where the check fails
+(a payload that happens to hold ``LOBJ``, an odd object), the chain is walked object by
+object with python-can's rules. The file, zlib and the joining of each group run on a
+thread of their own (``canbus.prefetch``), a group or two ahead; the object stream is
+parsed in the caller's thread (the decoder's). zlib releases the GIL, so on two cores it
+runs beside the parse and the decoder. (The parse on a third thread was slower: it and
+the decoder contend for the GIL and two cores, 0.142 against 0.124 s median for a
+10-minute log; handing over joined groups instead of each 128 KiB container cut the
+caller's CPU from 0.134 to 0.119 s median; session 5, ``/tmp/s5/ab.sh``, ``ab_main.sh``.)
 
 Damage (issue 16): a container zlib rejects, or whose object chain breaks, is skipped
 and recorded in ``damaged`` (the reader finds the first whole object of the next
@@ -80,8 +82,9 @@ RECORD_BYTES = {CAN_MESSAGE: 16, CAN_MESSAGE2: 16, CAN_ERROR_EXT: 32, CAN_FD_MES
 CLASSIC_RECORDS = (CAN_MESSAGE, CAN_MESSAGE2, CAN_ERROR_EXT)   # at most 8 data bytes
 GROUP_BYTES = 8 << 20       # decompressed bytes parsed together (the first groups smaller: see _blocks)
 FIRST_GROUP_BYTES = 1 << 20
-CONTAINER_QUEUE = 128       # containers decompressed ahead of the parse (python-can's: 128 KiB each)
-_DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers yields, beside the damage kinds
+GROUP_QUEUE = 2             # groups joined ahead of the parse (up to 16 MiB)
+HEADROOM = 4096             # bytes left in front of a group's data for the object carried from the group before
+_DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers and _groups yield, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
 SLICE_ROWS = 16384          # records parsed together (see _records): 768 KiB of CAN_MESSAGE objects
 MAX_SIZE_HINT = 16 << 20    # a larger stated container size (a damaged field) is not allocated up front
@@ -145,43 +148,54 @@ class BlfBlocks:
         self._start_s = 0.0
         self._tail = b""            # object bytes carried to the next group
         self._resync = False        # the next data starts after a damaged container
-        self._pending: list[bytes] = []
-        self._pending_at: list[int] = []   # file offset of each pending container
-        self._pending_bytes = 0
 
     def __iter__(self) -> Iterator[FrameBlock]:
         # the file and zlib on a thread of their own; the object stream in the caller's thread
         return self._blocks()
 
-    # -- the object stream: containers' data to FrameBlocks -------------------------
+    # -- the object stream: groups of containers' data to FrameBlocks ------------------
     def _blocks(self) -> Iterator[FrameBlock]:
-        """The frames of the containers ``_containers`` reads, in groups of ``group_bytes``;
-        the first group is ``FIRST_GROUP_BYTES`` and each next one twice the one before up
-        to ``group_bytes``, so that the caller (the decoder) starts on the first frames
-        early, while the reader reads on, instead of waiting for a whole group."""
+        """The frames of the groups ``_groups`` joins on the file-and-zlib thread, group by group."""
         problem = None
-        group_bytes = min(FIRST_GROUP_BYTES, self.group_bytes)
-        with closing(prefetch(self._containers(), CONTAINER_QUEUE)) as containers:
-            for kind, pos, payload in containers:
+        with closing(prefetch(self._groups(), GROUP_QUEUE)) as groups:
+            for kind, pos, payload in groups:
                 if kind == _DATA:
-                    self._pending.append(payload)
-                    self._pending_at.append(pos)
-                    self._pending_bytes += len(payload)
-                    if self._pending_bytes >= group_bytes:
-                        yield from self._flush()
-                        group_bytes = min(2 * group_bytes, self.group_bytes)
-                elif kind == _FLUSH:
-                    yield from self._flush()
+                    yield from self._parse(*payload)
                 elif kind == _CUT:
                     problem = payload
-                else:                       # damage: what was read before it first, then start afresh
-                    yield from self._flush()
+                else:                       # damage (what was read before it is parsed): start afresh
                     self._damage(pos, kind, payload)
                     if kind == "container":
                         self._tail, self._resync = b"", True
-        yield from self._flush()
         if problem:
             raise LogReadError(self.frames, self.last_time_s, problem)
+
+    def _groups(self) -> Iterator[tuple[str, int, object]]:
+        """On the file-and-zlib thread: the containers' data (``_containers``) joined in groups,
+        (``_DATA``, 0, (data behind ``HEADROOM`` bytes, file offsets, sizes)); the first group is
+        ``FIRST_GROUP_BYTES`` and each next one twice the one before up to ``group_bytes``, so
+        that the caller (the decoder) starts on the first frames early, while the reader reads
+        on. A group ends early where a followed file has no more data yet and before a damaged
+        stretch or a cut, which follow it as ``_containers`` yields them."""
+        group_bytes = min(FIRST_GROUP_BYTES, self.group_bytes)
+        parts: list = []
+        at: list[int] = []
+        size = 0
+        for kind, pos, payload in self._containers():
+            if kind == _DATA:
+                parts.append(payload)
+                at.append(pos)
+                size += len(payload)
+                if size < group_bytes:
+                    continue
+                group_bytes = min(2 * group_bytes, self.group_bytes)
+            if parts:
+                yield _DATA, 0, (bytearray().join([bytes(HEADROOM), *parts]), at, [len(p) for p in parts])
+                parts, at, size = [], [], 0
+            if kind not in (_DATA, _FLUSH):
+                yield kind, pos, payload
+        if parts:
+            yield _DATA, 0, (bytearray().join([bytes(HEADROOM), *parts]), at, [len(p) for p in parts])
 
     # -- the file: top-level objects ---------------------------------------------
     def _containers(self) -> Iterator[tuple[str, int, bytes | str | None]]:
@@ -291,15 +305,17 @@ class BlfBlocks:
                 yield "container", pos, f"BLF container at byte {pos}: zlib: {exc}"
         # else python-can warns "Unknown compression method" and skips it
 
-    def _flush(self) -> Iterator[FrameBlock]:
-        """Parse the pending containers' data (behind the carried tail) and yield its frames."""
-        if not self._pending:
-            return
-        parts, at = self._pending, self._pending_at
-        self._pending, self._pending_at, self._pending_bytes = [], [], 0
-        buf = b"".join([self._tail, *parts])
-        ends = len(self._tail) + np.cumsum([len(p) for p in parts])
-        arr = np.frombuffer(buf, np.uint8)
+    def _parse(self, data: bytearray, at: list[int], sizes: list[int], first: int = HEADROOM) -> Iterator[FrameBlock]:
+        """Parse a group's data (``data`` from ``first``; the containers at file offsets ``at``,
+        of ``sizes`` bytes) behind the carried tail, written into the room in front of it, and
+        yield its frames."""
+        tail = self._tail
+        if len(tail) > first:       # (a carried object longer than the room: the data joined behind it)
+            data, first = bytearray().join([tail, memoryview(data)[first:]]), len(tail)
+        base = first - len(tail)
+        data[base:first] = tail
+        arr = np.frombuffer(data, np.uint8, offset=base)
+        ends = len(tail) + np.cumsum(sizes)
         start = 0
         if self._resync:
             start = _first_object(arr)
@@ -310,18 +326,14 @@ class BlfBlocks:
         block, stop, problem = _chain_records(arr, start, ends, self._start_s)
         if problem is not None:
             # the chain breaks inside the container holding byte ``stop``: skip the rest of it
-            k = int(np.searchsorted(ends, stop, side="right"))
-            k = min(k, len(parts) - 1)
+            k = min(int(np.searchsorted(ends, stop, side="right")), len(sizes) - 1)
             yield from self._emit(block)
             self._damage(at[k], "container", f"BLF container at byte {at[k]}: {problem}")
-            rest = parts[k + 1:]
             self._tail, self._resync = b"", True
-            if rest:
-                self._pending, self._pending_at = rest, at[k + 1:]
-                self._pending_bytes = sum(map(len, rest))
-                yield from self._flush()
+            if k + 1 < len(sizes):
+                yield from self._parse(data, at[k + 1:], sizes[k + 1:], base + int(ends[k]))
             return
-        self._tail = buf[stop:]
+        self._tail = arr[stop:].tobytes()
         yield from self._emit(block)
 
     def _emit(self, block: FrameBlock) -> Iterator[FrameBlock]:

@@ -287,11 +287,11 @@ def check_counters(counters: np.ndarray, modulus: int, previous: int | None = No
         without it the first frame is in sequence.
     """
     counters = np.asarray(counters, dtype=np.int64)
-    before = np.empty_like(counters)
+    delta = np.empty_like(counters)
     if counters.size:
-        before[1:] = counters[:-1]
-        before[0] = counters[0] - 1 if previous is None else previous
-    return CounterCheck(counter_mod(np.subtract(counters, before, out=before), modulus, in_place=True), modulus)
+        np.subtract(counters[1:], counters[:-1], out=delta[1:])
+        delta[0] = 1 if previous is None else counters[0] - previous
+    return CounterCheck(counter_mod(delta, modulus, in_place=True), modulus)
 
 
 def counter_mod(values: np.ndarray, modulus: int, in_place: bool = False) -> np.ndarray:

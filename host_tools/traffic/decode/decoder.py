@@ -191,6 +191,7 @@ class LogDecoder:
         self._pending: list[tuple[FrameBlock, range | np.ndarray]] = []
         self._in_chunk = 0
         self._chunk_at_least = FIRST_CHUNK_FRAMES
+        self._chunk_keys: tuple[int, ...] = ()   # the grouping keys of the last chunk
 
     # -- per chunk ------------------------------------------------------------
     def consume(self, blocks: Iterable[FrameBlock]) -> None:
@@ -302,7 +303,9 @@ class LogDecoder:
         good: dict[str, dict[str, np.ndarray]] = {}
         bad_crc_index: dict[str, np.ndarray] = {}
         carried: dict[str, int] = {}    # rows in front of a message's table that an earlier chunk held back
-        for key, rows in _rows_by_key(keys):
+        groups = _rows_by_key(keys, self._chunk_keys)
+        self._chunk_keys = tuple(key for key, _ in groups)
+        for key, rows in groups:
             layout = self.layouts.get(key)
             if layout is None:
                 frame_id = key & 0x1FFFFFFF
@@ -620,9 +623,20 @@ def _gaps_by_run(spool: Spool, runs: list[tuple[int, ImuAssembler | None]]):
     return tuple(np.concatenate([part[k] for part in parts]) for k in range(4))
 
 
-def _rows_by_key(keys: np.ndarray) -> list[tuple[int, np.ndarray]]:
+def _rows_by_key(keys: np.ndarray, expected: tuple[int, ...] = ()) -> list[tuple[int, np.ndarray]]:
     """(key, the rows that have it, in order) of every key, in order of first appearance.
-    A few small keys (11-bit IDs) one pass each; else one stable sort."""
+    A few small keys (11-bit IDs) one pass each (first the ``expected`` ones, e.g. the last
+    chunk's: when they are every key there, without counting the keys first); else one stable sort."""
+    if 0 < len(expected) <= FEW_KEYS:
+        groups, found = [], 0
+        for key in expected:
+            rows = keys == key
+            count = int(np.count_nonzero(rows))
+            if count:
+                groups.append((key, np.flatnonzero(rows)))
+                found += count
+        if found == keys.size:
+            return sorted(groups, key=lambda group: int(group[1][0]))
     if keys.size and 0 <= keys.min() and keys.max() < 1 << 16:
         unique = np.flatnonzero(np.bincount(keys.astype(np.uint16)))   # (counted twice as fast as uint32)
         if unique.size <= FEW_KEYS:

@@ -86,7 +86,8 @@ GROUP_QUEUE = 2             # groups joined ahead of the parse (up to 16 MiB)
 HEADROOM = 4096             # bytes left in front of a group's data for the object carried from the group before
 _DATA, _FLUSH, _CUT = "data", "flush", "cut"   # kinds of what _containers and _groups yield, beside the damage kinds
 EXACT_FLOAT_LIMIT = 1 << 53
-SLICE_ROWS = 16384          # records parsed together (see _records): 768 KiB of CAN_MESSAGE objects
+SLICE_ROWS = 8192           # records parsed together (see _records): 384 KiB of CAN_MESSAGE objects (paired:
+                            # 0.96x the parse CPU of 16384, 4096 1.08x of 8192, 32768 1.17x of 16384)
 MAX_SIZE_HINT = 16 << 20    # a larger stated container size (a damaged field) is not allocated up front
 _LOBJ_U32 = np.frombuffer(b"LOBJ", "<u4")[0]
 

@@ -203,19 +203,23 @@ def test_odd_but_valid_candump_lines_read_as_python_can_reads_them(tmp_path):
     assert reader.damaged == []
 
 
-def _blf_file(objects: list[bytes], start=(2026, 12, 2, 15, 9, 0, 0, 0)) -> bytes:
-    """A BLF file of one zlib container holding ``objects`` (python-can's own structs)."""
+def _blf_file(objects: list[bytes], start=(2026, 12, 2, 15, 9, 0, 0, 0), container_bytes: int | None = None) -> bytes:
+    """A BLF file of zlib containers holding ``objects`` (python-can's own structs): one, or
+    one every ``container_bytes`` of the object stream (objects cut across containers)."""
     from can.io.blf import FILE_HEADER_STRUCT
 
     header = FILE_HEADER_STRUCT.pack(b"LOGG", FILE_HEADER_SIZE, 5, 0, 0, 0, 2, 6, 8, 1, 0, 0, len(objects), 0,
                                      *start, *start)
     header += b"\0" * (FILE_HEADER_SIZE - len(header))
-    raw = b"".join(objects)
-    packed = zlib.compress(raw)
-    size = OBJ_HEADER_BASE_STRUCT.size + LOG_CONTAINER_STRUCT.size + len(packed)
-    container = (OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", 16, 1, size, 10) + LOG_CONTAINER_STRUCT.pack(2, len(raw))
-                 + packed + b"\0" * (size % 4))
-    return header + container
+    stream = b"".join(objects)
+    step = container_bytes or max(1, len(stream))
+    containers = []
+    for raw in (stream[i: i + step] for i in range(0, len(stream), step)):
+        packed = zlib.compress(raw)
+        size = OBJ_HEADER_BASE_STRUCT.size + LOG_CONTAINER_STRUCT.size + len(packed)
+        containers.append(OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", 16, 1, size, 10) + LOG_CONTAINER_STRUCT.pack(2, len(raw))
+                          + packed + b"\0" * (size % 4))
+    return header + b"".join(containers)
 
 
 def _object(obj_type, record, timestamp, version=1, ten_us=False):
@@ -250,6 +254,21 @@ def test_records_python_can_does_not_write_read_as_python_can_reads_them(tmp_pat
     with mock.patch.object(blf_blocks, "SLICE_ROWS", slice_rows):
         got = _read(BlfBlocks(path))
     assert_same(got, FrameBlock.from_messages(can.BLFReader(path)))
+
+
+@pytest.mark.parametrize("big_bytes", [100, 5000, 40000])
+def test_an_object_longer_than_a_group_is_carried_whole_into_the_next(tmp_path, big_bytes):
+    """An object (here one python-can skips, then CAN frames) cut across many small containers
+    and groups is carried, whole, from group to group: longer than the room a group leaves in
+    front for it (``HEADROOM``) as well as shorter."""
+    assert 5000 > blf_blocks.HEADROOM
+    frames = [_object(1, CAN_MSG_STRUCT.pack(1, 0, 8, 0x100 + i, bytes([i]) * 8), 10**6 * i) for i in range(50)]
+    objects = frames[:20] + [_object(96, b"\xAB" * big_bytes, 10**6 * 20)] + frames[20:]
+    path = tmp_path / "x.blf"
+    path.write_bytes(_blf_file(objects, container_bytes=700))
+    got = _read(BlfBlocks(path, group_bytes=1500))
+    assert_same(got, FrameBlock.from_messages(can.BLFReader(path)))
+    assert len(got) == 50
 
 
 def test_a_damaged_blf_container_is_skipped_and_the_others_read(tmp_path):

@@ -202,10 +202,10 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     The last column is issue 15's ratio: the vectorised path file -> .npz against python-can's
     reader alone (which builds the frames and decodes nothing).
 
-    Each decode writes a new .npz, as the first decode of a log does. Replacing an existing
-    output costs more on this machine's ext4 (``auto_da_alloc`` starts writing the new file
-    back at the rename, and the old one's blocks are freed with ``discard``: about 18 ms for
-    36 MB, measured); that figure is printed below the table."""
+    Each decode writes a new .npz, as the first decode of a log does; replacing an existing
+    output is printed below the table. (Before session 5 a replace cost about 18 ms more on
+    this machine's ext4: ``auto_da_alloc`` wrote the new file back at the rename. The .npz's
+    size is now reserved up front, ``OutputSet.open``, so the rename finds no delayed blocks.)"""
     db = load_database()
     print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process, best of "
           f"{repeats} ({load()})")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import io
 import os
 import shutil
@@ -34,6 +35,11 @@ SPOOL_BLOCK_ROWS = 1 << 20    # rows per block when reading spilled columns back
 # 1 / 4 h 224/232). Past the budget every byte goes to disk whatever the budget.
 SPOOL_MEMORY_BYTES = 64 << 20
 _IOV_MAX = os.sysconf("SC_IOV_MAX")    # buffers one os.writev takes
+# Bytes of spilled rows read back at a time into one reused buffer to write the .npz: no fresh
+# memory for them, below numpy's 4 MiB for huge pages (a write of tens of MB of fresh huge-page
+# memory, SPOOL_BLOCK_ROWS of a column, was measured 3-14x slower now and then), and in the cache
+# when written.
+_READ_BACK_BYTES = 1 << 20
 
 
 class Spool:
@@ -99,18 +105,26 @@ class Spool:
             self.columns[key] = (np.dtype(dtype), tail, 0)
             self._held[key] = []
 
-    def pieces(self, key: str, start: int = 0, stop: int | None = None) -> Iterator[np.ndarray]:
+    def pieces(self, key: str, start: int = 0, stop: int | None = None,
+               reuse_bytes: int | None = None) -> Iterator[np.ndarray]:
         """Rows ``start`` to ``stop`` (default: all) of a column, in pieces of any length
-        (the spilled rows read back ``SPOOL_BLOCK_ROWS`` at a time, then the held arrays)."""
+        (the spilled rows read back ``SPOOL_BLOCK_ROWS`` at a time, then the held arrays).
+        With ``reuse_bytes``, the spilled rows are read back about that many bytes at a time
+        into one buffer, reused: each such piece is valid only until the next one is drawn."""
         dtype, tail, total = self.columns[key]
         stop = total if stop is None else stop
         spilled = self._spilled.get(key, 0)
         if start < min(stop, spilled):
             row_bytes = dtype.itemsize * int(np.prod(tail, dtype=np.int64))
+            rows = SPOOL_BLOCK_ROWS if reuse_bytes is None else max(reuse_bytes // max(row_bytes, 1), 1)
+            buffer = None
             with open(self._file(key), "rb") as f:
                 f.seek(start * row_bytes)
-                for first in range(start, min(stop, spilled), SPOOL_BLOCK_ROWS):
-                    block = np.empty((min(SPOOL_BLOCK_ROWS, min(stop, spilled) - first), *tail), dtype)
+                for first in range(start, min(stop, spilled), rows):
+                    count = min(rows, min(stop, spilled) - first)
+                    block = np.empty((count, *tail), dtype) if buffer is None else buffer[:count]
+                    if reuse_bytes is not None:
+                        buffer = block             # (the first block is the longest)
                     f.readinto(memoryview(block).cast("B"))
                     yield block
         first = spilled
@@ -216,8 +230,10 @@ def imu_columns() -> dict[str, tuple[str, tuple[int, ...]]]:
 
 def _column_blocks(spool: Spool, key: str, rate_hz: float, exact: bool = True) -> Iterator[np.ndarray]:
     """The spooled column ``key`` in blocks (``Spool.blocks``; with ``exact=False`` in pieces
-    of any length, ``Spool.pieces``); ``imu_time_s`` derived from the counter."""
-    rows = spool.blocks if exact else spool.pieces
+    of any length, ``Spool.pieces``, the spilled rows read back into one reused buffer of
+    ``_READ_BACK_BYTES``: each valid until the next is drawn); ``imu_time_s`` derived from the
+    counter."""
+    rows = spool.blocks if exact else functools.partial(spool.pieces, reuse_bytes=_READ_BACK_BYTES)
     if key == "imu_time_s":
         for block in rows("imu_sample_counter"):
             yield (block + 1) / rate_hz

@@ -87,6 +87,7 @@ def test_the_content_is_what_it_was_whether_held_or_spilled(logs, name, raw, tmp
     and then (budgets that cut the columns at odd rows): the same content, that of before."""
     made, mkdtemp = [], tempfile.mkdtemp
     monkeypatch.setattr(tempfile, "mkdtemp", lambda **kw: made.append(mkdtemp(**kw)) or made[-1])
+    monkeypatch.setattr(output, "_READ_BACK_BYTES", 1000)   # (the spilled rows: many reused blocks a column)
     contents = {}
     for budget in (None, 0, 10_000, 100_003):
         if budget is not None:
@@ -143,10 +144,13 @@ def test_spool_rows_are_the_appended_rows_in_order(tmp_path_factory, chunks, bud
         assert spool.crc32("b") == zlib.crc32(expected_b.tobytes())
         start = data.draw(st.integers(0, len(expected_a)))
         stop = data.draw(st.integers(start, len(expected_a)))
+        reuse = data.draw(st.sampled_from([1, 7, 48, 1000]))
         for key, expected in (("a", expected_a), ("b", expected_b)):
             pieces = list(spool.pieces(key, start, stop))
             assert all(len(p) for p in pieces)
             np.testing.assert_array_equal(np.concatenate([expected[:0], *pieces]), expected[start:stop])
+            reused = [p.copy() for p in spool.pieces(key, start, stop, reuse_bytes=reuse)]   # (each valid until the next)
+            np.testing.assert_array_equal(np.concatenate([expected[:0], *reused]), expected[start:stop])
             blocks = list(spool.blocks(key, rows, start, stop))
             assert [len(b) for b in blocks[:-1]] == [rows] * (len(blocks) - 1)
             np.testing.assert_array_equal(np.concatenate([expected[:0], *blocks]), expected[start:stop])
@@ -167,6 +171,24 @@ def test_the_spool_holds_arrays_read_only_and_copies_a_small_view_of_a_large_one
         assert np.shares_memory(held[0], mine) and not np.shares_memory(held[1], large)
         with pytest.raises(ValueError, match="float64"):
             spool.append("x", np.arange(3))
+
+
+def test_spilled_rows_read_back_with_reuse_bytes_come_in_one_reused_buffer(tmp_path):
+    """No fresh memory a block: every spilled piece is a view of the first one's buffer, of at
+    most ``reuse_bytes`` (whole rows), the rows right as each is drawn; then the held rows."""
+    with Spool(tmp_path, memory_bytes=0) as spool:
+        for first in range(0, 1000, 100):
+            spool.append("x", np.arange(3 * first, 3 * (first + 100), dtype=np.int64).reshape(100, 3))
+        spool.memory_bytes = 1 << 20
+        spool.append("x", np.full((5, 3), -1, np.int64))                    # held
+        pieces, rows = [], []
+        for piece in spool.pieces("x", 10, 1005, reuse_bytes=1000):     # 41 rows of 24 bytes a block
+            pieces.append(piece)
+            rows.append(piece.copy())
+        assert [len(p) for p in pieces] == [41] * 24 + [6, 5]
+        assert all(np.shares_memory(p, pieces[0]) for p in pieces[:25]) and not np.shares_memory(pieces[25], pieces[0])
+        np.testing.assert_array_equal(np.concatenate(rows[:25]), np.arange(30, 3000).reshape(-1, 3))
+        np.testing.assert_array_equal(rows[25], np.full((5, 3), -1))
 
 
 def test_a_spill_that_cannot_be_written_is_one_line(tmp_path):
@@ -203,6 +225,7 @@ def test_the_npz_is_byte_for_byte_the_archive_zipfile_writes(logs, tmp_path, mon
     (zipfile's own, given the members already written: write_npz's ``_central_directory``)."""
     if budget is not None:
         monkeypatch.setattr(output, "SPOOL_MEMORY_BYTES", budget)
+    monkeypatch.setattr(output, "_READ_BACK_BYTES", 1000)
     decode_log(logs["reboot.log"], tmp_path / "d.npz", DB)
     with zipfile.ZipFile(tmp_path / "d.npz") as archive:
         assert archive.testzip() is None                  # every member's CRC, by zlib

@@ -4,7 +4,7 @@ covers exactly the others."""
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from host_tools.canbus.logs import LogRecorder
@@ -17,6 +17,9 @@ from tests.helpers.synth_frames import imu_stream
 DB = load_database()
 RATE = 200
 IMU_IDS = {0x10, 0x11, 0x12, 0x13, 0x18}
+SYNC_ID = DB.get_message_by_name("ImuSync").frame_id
+COUNTER_TURN = {fmt: 1 << DB.get_message_by_name(name).get_signal_by_name("Counter").length   # the IMU frames' Counter
+                for fmt, name in (("classic", "ImuClassicX"), ("fd", "ImuFd"))}
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -29,6 +32,7 @@ IMU_IDS = {0x10, 0x11, 0x12, 0x13, 0x18}
     burst=st.one_of(st.none(), st.tuples(st.integers(0, 700), st.integers(1, 300))),
     chunk=st.sampled_from([97, 1000, 200_000]),
 )
+@example(fmt="classic", first=4096, n=31, faults=[(455, "drop")], burst=None, chunk=97)   # its only ImuSync lost
 def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch, fmt, first, n, faults, burst,
                                                   chunk):
     monkeypatch.setattr(decode_module, "CHUNK_FRAMES", chunk)
@@ -36,6 +40,7 @@ def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch,
     fault_at = {i % len(frames): kind for i, kind in faults}
     damaged: set[int] = set()  # samples with a frame lost or corrupted
     recorded = 0
+    first_intact_imu_sample, sync_arrived = None, False
     log = tmp_path_factory.mktemp("prop") / "run.log"
     with LogRecorder(log) as rec:
         for i, msg in enumerate(frames):
@@ -53,6 +58,10 @@ def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch,
                 damaged |= {sample} if is_imu else set()
             rec.on_message_received(msg)
             recorded += 1
+            if kind != "corrupt":
+                sync_arrived |= msg.arbitration_id == SYNC_ID
+                if is_imu and first_intact_imu_sample is None:
+                    first_intact_imu_sample = sample
             if kind == "repeat":
                 rec.on_message_received(msg)
             if kind == "stale" and i >= 60:
@@ -65,12 +74,18 @@ def test_kept_samples_are_exactly_the_intact_ones(tmp_path_factory, monkeypatch,
         return
     summary = decode_log(log, out, DB)
     d = np.load(out)
-    expected = [k for k in range(first, first + n) if k not in damaged]
+    # no ImuSync arrived (a short stream that lost its only one): the sample counter is known from the
+    # frames' Counter only, modulo its turn, and unwrapped by continuity from the first frame placed
+    turn = 0
+    if not sync_arrived and first_intact_imu_sample is not None:
+        turn = first_intact_imu_sample - first_intact_imu_sample % COUNTER_TURN[fmt]
+        assert any("no ImuSync" in w for w in summary.warnings)
+    expected = [k - turn for k in range(first, first + n) if k not in damaged]
     assert d["imu_sample_counter"].tolist() == expected
     missing = set()
     for start, length in zip(d["gap_start_counter"].tolist(), d["gap_length"].tolist()):
         missing |= set(range(start, start + length))
-    heard_of = {k for k in damaged if first <= k < first + n}
+    heard_of = {k - turn for k in damaged if first <= k < first + n}
     assert missing <= heard_of
     if expected:  # every damaged sample between the first and the last kept one is in the table
         assert {k for k in heard_of if expected[0] < k < expected[-1]} <= missing

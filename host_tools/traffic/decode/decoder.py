@@ -628,26 +628,25 @@ def _rows_by_key(keys: np.ndarray, expected: tuple[int, ...] = ()) -> list[tuple
     A few small keys (11-bit IDs) one pass each (first the ``expected`` ones, e.g. the last
     chunk's: when they are every key there, without counting the keys first); else one stable sort."""
     if 0 < len(expected) <= FEW_KEYS:
-        groups, found = [], 0
-        for key in expected:
-            rows = keys == key
-            count = int(np.count_nonzero(rows))
-            if count:
-                groups.append((key, np.flatnonzero(rows)))
-                found += count
-        if found == keys.size:
-            return sorted(groups, key=lambda group: int(group[1][0]))
+        groups = _rows_of_keys(keys, expected)
+        if sum(len(rows) for _, rows in groups) == keys.size:
+            return groups
     if keys.size and 0 <= keys.min() and keys.max() < 1 << 16:
         unique = np.flatnonzero(np.bincount(keys.astype(np.uint16)))   # (counted twice as fast as uint32)
         if unique.size <= FEW_KEYS:
-            groups = [(int(key), np.flatnonzero(keys == key)) for key in unique.tolist()]
-            return sorted(groups, key=lambda group: int(group[1][0]))
+            return _rows_of_keys(keys, unique.tolist())
     order = np.argsort(keys, kind="stable")
     ordered = keys[order]
     first = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
     ends = np.append(first[1:], len(keys))
     return [(int(ordered[first[k]]), order[first[k]: ends[k]])
             for k in np.argsort(order[first], kind="stable").tolist()]
+
+
+def _rows_of_keys(keys: np.ndarray, candidates) -> list[tuple[int, np.ndarray]]:
+    """``_rows_by_key`` for the ``candidates`` among ``keys`` (one pass each; those absent left out)."""
+    groups = [(int(key), np.flatnonzero(keys == key)) for key in candidates]
+    return sorted(((key, rows) for key, rows in groups if rows.size), key=lambda group: int(group[1][0]))
 
 
 def _decoded(layout: MessageLayout, payloads: np.ndarray, index: np.ndarray, times: np.ndarray,

@@ -87,14 +87,10 @@ def consecutive_full_counters(low: np.ndarray, modulus: int, floor: int, sync_co
     steps = np.subtract(low[1:], low[:-1])
     if not (counter_mod(steps, modulus, in_place=True) == 1).all():
         return None
-    # (between[k]: the frames after sync k - 1 and before sync k)
-    if not between[0] and not between[-1] and between[1:-1].all():   # (the usual: frames between every two)
-        previous, following, count = sync_counter[:-1], sync_counter[1:], between[1:-1]
-    else:
-        used = between > 0
-        previous = np.concatenate([[NO_SYNC], sync_counter])[used]
-        following = np.concatenate([sync_counter, [NO_SYNC]])[used]
-        count = between[used]
+    used = between > 0   # (between[k]: the frames after sync k - 1 and before sync k)
+    previous = np.concatenate([[NO_SYNC], sync_counter])[used]
+    following = np.concatenate([sync_counter, [NO_SYNC]])[used]
+    count = between[used]
     if not between_close_syncs(previous, following, modulus).all():
         return None
     upper = following + SYNC_WINDOW_SAMPLES

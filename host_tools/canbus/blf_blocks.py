@@ -395,25 +395,33 @@ def _chain_records(arr: np.ndarray, start: int, ends: np.ndarray, start_s: float
     claim = _uniform_claim(arr, start)
     if claim is not None:
         size, count = claim
-        rows = np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1))
-        header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
-        if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= size:
-            block = _records(rows, None, obj_type, version, obj_size, header_size, ends, start_s, like=rows[0])
-            if block is not None:
-                stop = start + count * size
-                if stop + 8 > arr.size:
-                    return block, stop, None
-                rest, stop, problem = _chain_records(arr, stop, ends, start_s)
-                return concatenate([block, rest]), stop, problem
-    offsets, stop, problem, run = _object_chain(arr, start)
-    return _stream_records(arr, offsets, ends, start_s, run), stop, problem
+        block = _uniform_records(np.lib.stride_tricks.as_strided(arr[start:], (count, size), (size, 1)), None,
+                                 ends, start_s)
+        if block is not None:
+            stop = start + count * size
+            if stop + 8 > arr.size:
+                return block, stop, None
+            rest, stop, problem = _chain_records(arr, stop, ends, start_s)
+            return concatenate([block, rest]), stop, problem
+    offsets, stop, problem = _object_chain(arr, start)
+    return _stream_records(arr, offsets, ends, start_s), stop, problem
 
 
-def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int]:
+def _uniform_records(rows: np.ndarray, offsets: np.ndarray | None, ends: np.ndarray,
+                     start_s: float) -> FrameBlock | None:
+    """The FrameBlock of objects of one size back to back (``rows``: a strided view, an object
+    a row; ``offsets``: theirs, or None) when they are CAN records of one kind (every header the
+    first's, compared as they are parsed: ``_records`` with ``like``), else None."""
+    header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
+    if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= rows.shape[1]:
+        return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s, like=rows[0])
+    return None
+
+
+def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
     """The objects of the stream from ``start``: (their offsets, where the unparsed rest
-    starts, a problem or None, how many of the first offsets are one run of objects of one
-    kind and size checked back to back). The rest is an object continued by the next
-    container, as python-can carries it; a problem is where python-can raises BLFParseError."""
+    starts, a problem or None). The rest is an object continued by the next container, as
+    python-can carries it; a problem is where python-can raises BLFParseError."""
     n = arr.size
     uniform = _uniform_chain(arr, start)
     if uniform is not None:
@@ -432,12 +440,12 @@ def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | N
             offsets = c[:count]
             stop = int(nxt[count - 1]) if count else start
             if count == c.size and stop + 8 <= n:
-                return offsets, stop, "could not find the next object", 0
-            return offsets, stop, None, 0
-    return (*_walk(arr, start), 0)
+                return offsets, stop, "could not find the next object"
+            return offsets, stop, None
+    return _walk(arr, start)
 
 
-def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, int] | None:
+def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None] | None:
     """``_object_chain`` when the objects from ``start`` lie back to back at one size and
     kind (python-can's writer with frames of one kind): checked on a strided view, no
     search; None when they do not."""
@@ -454,9 +462,9 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     stop = start + count * size
     offsets = np.arange(start, stop, size, dtype=np.int64)
     if stop + 8 > n:
-        return offsets, stop, None, count
-    rest, stop, problem, _ = _object_chain(arr, stop)
-    return np.concatenate([offsets, rest]), stop, problem, count
+        return offsets, stop, None
+    rest, stop, problem = _object_chain(arr, stop)
+    return np.concatenate([offsets, rest]), stop, problem
 
 
 def _uniform_claim(arr: np.ndarray, start: int) -> tuple[int, int] | None:
@@ -501,21 +509,17 @@ def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
         pos = at + obj_size
 
 
-def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float,
-                    run: int = 0) -> FrameBlock:
-    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields);
-    ``run``: how many of the first are known to be one kind and size back to back."""
+def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float) -> FrameBlock:
+    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields)."""
     if offsets.size == 0:
         return FrameBlock.empty()
     stride = int(offsets[1] - offsets[0]) if offsets.size > 1 else 0
-    known = run == offsets.size
-    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (known or (np.diff(offsets) == stride).all()):
+    if stride >= 32 and int(offsets[-1]) + stride <= arr.size and (np.diff(offsets) == stride).all():
         # objects back to back at one size: a strided view of the buffer, no copy
-        rows = np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride), (stride, 1))
-        if known or _same_headers(rows, rows[0]):   # one kind of object
-            header_size, version, obj_size, obj_type, needed = (int(a[0]) for a in _headers(rows[:1]))
-            if obj_type in RECORD_BYTES and obj_type != CAN_FD_MESSAGE_64 and version in (1, 2) and needed <= stride:
-                return _records(rows, offsets, obj_type, version, obj_size, header_size, ends, start_s)
+        block = _uniform_records(np.lib.stride_tricks.as_strided(arr[int(offsets[0]):], (offsets.size, stride),
+                                                                 (stride, 1)), offsets, ends, start_s)
+        if block is not None:
+            return block
     header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets)
     keep = np.isin(obj_type, list(RECORD_BYTES)) & ((version == 1) | (version == 2))
     if not keep.any():

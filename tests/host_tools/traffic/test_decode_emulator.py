@@ -47,9 +47,14 @@ def recorded_run(tmp_path):
         command = encoded_frame("HostCommand", {"CommandCode": START_SEQUENCE, "SequenceId": OPT8}, 0)
         host_bus.send(command)
         recorder.on_message_received(command)  # the host's own frame belongs in the log too
-        while node.stats.samples_sent < samples and time.monotonic() < deadline:
+        # ``samples`` from the start of the sequence: unpaced, the node may send thousands before it takes
+        # START (when depends on the threads), and the sequence must have turned both gimbals by the end
+        while node.state == "IDLE" and time.monotonic() < deadline:
+            time.sleep(0.001)
+        begun = node.stats.samples_sent
+        while node.stats.samples_sent < begun + samples and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert node.stats.samples_sent >= samples
+        assert node.stats.samples_sent >= begun + samples
         node.stop()
         sent = sum(node.stats.sent.values())
         while recorder.frames_written < sent + 1 and time.monotonic() < deadline:

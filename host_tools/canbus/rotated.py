@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import datetime
 import re
+import stat
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
@@ -141,8 +142,13 @@ def check_log(path: str | Path) -> tuple[list[Path], str | None]:
     """
     path = Path(path)
     suffix = read_suffix(path)
-    if not path.is_file():
-        if not (path.parent.is_dir() and earlier_parts(path)) or path.exists():
+    try:                 # one look at the base: a recorder may rotate it (rename, then a new file) meanwhile
+        base_is_file = stat.S_ISREG(path.stat().st_mode)
+        base_there = True
+    except OSError:      # not there (or a name that cannot be looked at)
+        base_is_file = base_there = False
+    if not base_is_file:
+        if base_there or not (path.parent.is_dir() and earlier_parts(path)):
             raise UsageError(f"{path}: no such log file")
         files, problem = set_files(path)
         files = [f for f in files if f != path]

@@ -134,3 +134,38 @@ def test_a_set_is_told_by_python_cans_names_and_its_stamps_may_go_back_an_hour(t
     assert set_files(base)[1] is None
     (tmp_path / "day_2026-10-25T004500_#002.log").write_text("(1.0) vcan0 010#00\n")
     assert "day_2026-10-25T004500_#002.log is stamped before day_2026-10-25T020001_#001.log" in set_files(base)[1]
+
+
+def test_a_log_looked_at_while_its_recorder_rotates_is_never_missing(tmp_path):
+    """check_log while a recorder rotates the base (rename it to its part name, then start the
+    next file) at full speed: the base is either there or renamed with its part on disk, never
+    "no such log file" (it once looked twice, and a base made between the looks was refused)."""
+    import threading
+
+    from host_tools.canbus.rotated import check_log
+
+    base = tmp_path / "live.log"
+    base.write_text("(1.0) vcan0 010#00\n")
+    stop = threading.Event()
+
+    def rotate():
+        number = 0
+        while not stop.is_set():
+            os.rename(base, tmp_path / f"live_2026-12-16T040000_#{number:03}.log")
+            base.write_text("(1.0) vcan0 010#00\n")
+            number += 1
+
+    rotator = threading.Thread(target=rotate)
+    rotator.start()
+    refused = []
+    try:
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and not refused:
+            try:
+                check_log(base)
+            except UsageError as exc:
+                refused.append(str(exc))
+    finally:
+        stop.set()
+        rotator.join()
+    assert not refused, refused

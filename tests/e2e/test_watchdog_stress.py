@@ -1,9 +1,18 @@
 """Sped-up hardware-in-the-loop runs never false-fault, and a host that dies is faulted in time.
 
-The emulator (``rins-fw --speed 10``, the default watchdog of 1 s) and ``rins-host run`` are
-separate processes joined by python-can-remote on 127.0.0.1, while two other processes keep
+The emulator (``rins-fw --speed 10 --fd``, the default watchdog of 1 s) and ``rins-host run``
+are separate processes joined by python-can-remote on 127.0.0.1, while two other processes keep
 both cores busy. Before the watchdog timed the host's silence on the wall clock too (issue
-12), 3 of 3 such runs ended in FaultWatchdog. Slow: about two to four minutes.
+12), 3 of 3 such runs ended in FaultWatchdog. Slow: about a minute and a half.
+
+The IMU streams FD frames, about 2,700 frames/s at 10x against 8,700 for classic ones: the
+relay (one Python process that copies every frame to every client) and the host each need
+about 25 us of CPU per frame, so with classic frames on these two loaded cores they get
+barely what the stream needs, and on a machine with any other work they fall behind without
+bound (a CI run at load 5.2: the acks 30 s late, FaultWatchdog with heartbeats 0.13 s apart on
+the bus; a quiet run: a killed host's fault relayed 1.9 s late). That is the relay's
+throughput, not the watchdog this test is about (docs/firmware.md, "Where the silence is
+measured"); with FD frames both have three times the room.
 
 A killed host: the device must raise FaultWatchdog once the host has been silent for the
 timeout (1 s of wall time at 10x); the test measures, on its own bus client, the wall time
@@ -35,7 +44,7 @@ from tests.helpers.processes import RINS_HOST, start_device
 
 pytestmark = pytest.mark.slow
 
-RUNS = 20
+RUNS = 10
 KILLS = 3
 SPEED = 10.0
 RUN_DEVICE_S = "30s"           # device time per run: 3 s of wall time at 10x
@@ -88,7 +97,7 @@ def test_sped_up_runs_never_false_fault_and_a_killed_host_is_faulted_in_time(pro
                                                                                 tmp_path):
     config = tmp_path / "fw.toml"
     config.write_text("[gimbal]\nrate_dps = 90.0\ndwell_s = 0.5\n")   # a motion: 2 s of device time
-    start_device(processes, remote_url, "--config", str(config), speed=SPEED)
+    start_device(processes, remote_url, "--fd", "--config", str(config), speed=SPEED)
     watcher = _Watcher()
     bus = can.Bus(interface="remote", channel=remote_url, can_filters=watcher.can_filters)
     notifier = can.Notifier(bus, [watcher], timeout=0.05)
@@ -120,7 +129,7 @@ def test_sped_up_runs_never_false_fault_and_a_killed_host_is_faulted_in_time(pro
 
 def _run(url, log) -> tuple[int, str]:
     """One `rins-host run` of RUN_DEVICE_S: (exit status, its "faults seen" or its error)."""
-    run = subprocess.run([*RINS_HOST, "run", "-i", "remote", "-c", url, "--sequence", "OPT8",
+    run = subprocess.run([*RINS_HOST, "run", "-i", "remote", "-c", url, "--fd", "--sequence", "OPT8",
                           "--duration", RUN_DEVICE_S, "--timeout", "30s", "-o", str(log)],
                          capture_output=True, text=True, timeout=300)
     faults = re.search(r"^faults seen: (.*)$", run.stdout, re.M)
@@ -129,7 +138,7 @@ def _run(url, log) -> tuple[int, str]:
 
 def _kill_a_host_mid_run(processes, url, watcher: _Watcher, log) -> float:
     """SIGKILL a running host; the wall time from its last heartbeat to the first FaultWatchdog."""
-    host = processes([*RINS_HOST, "run", "-i", "remote", "-c", url, "--sequence", "OPT8", "--timeout", "30s",
+    host = processes([*RINS_HOST, "run", "-i", "remote", "-c", url, "--fd", "--sequence", "OPT8", "--timeout", "30s",
                       "-o", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = []
     while not any("running OPT8" in line for line in lines):

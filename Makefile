@@ -17,10 +17,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/rins-host demo --out demo-out
 
-# The linter, then everything, slow end-to-end and real-SocketCAN tests included (what CI runs).
+# The linter, then everything, slow end-to-end and real-SocketCAN tests included (what CI runs),
+# on two pytest-xdist workers, a test file to a worker (tests/conftest.py).
 test: $(STAMP)
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m pytest -m '' -q
+	$(BIN)/python -m pytest -m '' -q -n 2 --dist loadgroup
 
 # The fast tests only (a bare `pytest` does the same).
 test-fast: $(STAMP)

@@ -12,6 +12,17 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 DBC_PATH = REPO_ROOT / "dbc" / "rins_gimbal.dbc"
 
 
+def pytest_collection_modifyitems(items):
+    """Under pytest-xdist (``-n 2 --dist loadgroup``, what ``make test`` runs) the tests of one file
+    go to one worker, so that a module's fixture is built once, and the real-SocketCAN tests of both
+    vcan files to one worker, so that the loopback job (the VM) runs once. Those go first, then the
+    end-to-end ones: the longest groups start first instead of running alone at the end."""
+    for item in items:
+        group = "vcan" if item.get_closest_marker("vcan") else item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(group))
+    items.sort(key=lambda item: (not item.get_closest_marker("vcan"), not item.nodeid.startswith("tests/e2e/")))
+
+
 @pytest.fixture(scope="session")
 def dbc_path() -> Path:
     return DBC_PATH

@@ -16,11 +16,14 @@ def pytest_collection_modifyitems(items):
     """Under pytest-xdist (``-n 2 --dist loadgroup``, what ``make test`` runs) the tests of one file
     go to one worker, so that a module's fixture is built once, and the real-SocketCAN tests of both
     vcan files to one worker, so that the loopback job (the VM) runs once. Those go first, then the
-    end-to-end ones: the longest groups start first instead of running alone at the end."""
+    end-to-end ones: the longest groups start first instead of running alone at the end. A test
+    that loads both cores on purpose (``loaded_cores``) goes last, after the VM job: beside it, the
+    starved guest took 517 s instead of 254 s (a CI run of 2026-12-16)."""
     for item in items:
         group = "vcan" if item.get_closest_marker("vcan") else item.nodeid.split("::")[0]
         item.add_marker(pytest.mark.xdist_group(group))
-    items.sort(key=lambda item: (not item.get_closest_marker("vcan"), not item.nodeid.startswith("tests/e2e/")))
+    items.sort(key=lambda item: ("loaded_cores" in getattr(item, "fixturenames", ()),
+                                 not item.get_closest_marker("vcan"), not item.nodeid.startswith("tests/e2e/")))
 
 
 @pytest.fixture(scope="session")

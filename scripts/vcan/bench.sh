@@ -95,8 +95,12 @@ timeout -k 10 "$process_limit_s" "$py" -m host_tools.cli send REQUEST_IDENTITY -
 silent_pid=$!
 pids=("$dump_pid" "$dump_silent_pid" "$fw_pid" "$mon_pid" "$silent_pid")
 
-# The first send starts once the monitor listens, so the monitor sees every host frame.
+# The first send starts once the monitor listens, so the monitor sees every host frame, and
+# once the device is up (its first DeviceStatus), so that it acks both of the send's frames:
+# in a starved guest the monitor has listened 53 s before the device's first frame, and the
+# send's counter sync went to no one (a CI run of 2026-12-16).
 wait_lines "$out/monitor.out" '^t=' 1 "$ready_timeout_s" "$mon_pid"
+wait_lines "$out/candump.log" ' 100#' 1 "$ready_timeout_s" "$fw_pid"
 t_monitor=$(now)
 RINS_BUS_ENV=1 CAN_INTERFACE=socketcan CAN_CHANNEL="$ch" timeout -k 10 "$process_limit_s" \
     "$py" -m host_tools.cli send REQUEST_IDENTITY --timeout "${ready_timeout_s}s" \

@@ -143,12 +143,11 @@ def check_log(path: str | Path) -> tuple[list[Path], str | None]:
     path = Path(path)
     suffix = read_suffix(path)
     try:                 # one look at the base: a recorder may rotate it (rename, then a new file) meanwhile
-        base_is_file = stat.S_ISREG(path.stat().st_mode)
-        base_there = True
+        mode = path.stat().st_mode
     except OSError:      # not there (or a name that cannot be looked at)
-        base_is_file = base_there = False
-    if not base_is_file:
-        if base_there or not (path.parent.is_dir() and earlier_parts(path)):
+        mode = None
+    if mode is None or not stat.S_ISREG(mode):
+        if mode is not None or not (path.parent.is_dir() and earlier_parts(path)):
             raise UsageError(f"{path}: no such log file")
         files, problem = set_files(path)
         files = [f for f in files if f != path]

@@ -9,8 +9,8 @@ The IMU streams FD frames, about 2,700 frames/s at 10x against 8,700 for classic
 relay (one Python process that copies every frame to every client) and the host each need
 about 25 us of CPU per frame, so with classic frames on these two loaded cores they get
 barely what the stream needs, and on a machine with any other work they fall behind without
-bound (a CI run at load 5.2: the acks 30 s late, FaultWatchdog with heartbeats 0.13 s apart on
-the bus; a quiet run: a killed host's fault relayed 1.9 s late). That is the relay's
+bound (a CI run at load 5.2: 10 of 20 runs with acks 30 s late, 4 in FaultWatchdog, two of them
+with heartbeats at most 0.13 s apart on the bus; a quiet run: a killed host's fault relayed 1.9 s late). That is the relay's
 throughput, not the watchdog this test is about (docs/firmware.md, "Where the silence is
 measured"); with FD frames both have three times the room.
 
@@ -127,19 +127,22 @@ def test_sped_up_runs_never_false_fault_and_a_killed_host_is_faulted_in_time(pro
         assert TIMEOUT_S - HEARTBEAT_PERIOD_S - 0.05 <= silence_s <= TIMEOUT_S + DETECTION_SLACK_S, detections
 
 
+def _host_run(url, log, *extra: str) -> list[str]:
+    """``rins-host run`` of OPT8 on FD frames over the relay at ``url``, recorded to ``log``."""
+    return [*RINS_HOST, "run", "-i", "remote", "-c", url, "--fd", "--sequence", "OPT8", *extra, "--timeout", "30s",
+            "-o", str(log)]
+
+
 def _run(url, log) -> tuple[int, str]:
     """One `rins-host run` of RUN_DEVICE_S: (exit status, its "faults seen" or its error)."""
-    run = subprocess.run([*RINS_HOST, "run", "-i", "remote", "-c", url, "--fd", "--sequence", "OPT8",
-                          "--duration", RUN_DEVICE_S, "--timeout", "30s", "-o", str(log)],
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(_host_run(url, log, "--duration", RUN_DEVICE_S), capture_output=True, text=True, timeout=300)
     faults = re.search(r"^faults seen: (.*)$", run.stdout, re.M)
     return run.returncode, faults.group(1) if faults else run.stderr.strip()[-300:]
 
 
 def _kill_a_host_mid_run(processes, url, watcher: _Watcher, log) -> float:
     """SIGKILL a running host; the wall time from its last heartbeat to the first FaultWatchdog."""
-    host = processes([*RINS_HOST, "run", "-i", "remote", "-c", url, "--fd", "--sequence", "OPT8", "--timeout", "30s",
-                      "-o", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    host = processes(_host_run(url, log), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = []
     while not any("running OPT8" in line for line in lines):
         line = host.stdout.readline()

@@ -147,13 +147,13 @@ def test_a_log_looked_at_while_its_recorder_rotates_is_never_missing(tmp_path):
     base = tmp_path / "live.log"
     base.write_text("(1.0) vcan0 010#00\n")
     stop = threading.Event()
+    rotations = []
 
     def rotate():
-        number = 0
         while not stop.is_set():
-            os.rename(base, tmp_path / f"live_2026-12-16T040000_#{number:03}.log")
+            os.rename(base, tmp_path / f"live_2026-12-16T040000_#{len(rotations):03}.log")
             base.write_text("(1.0) vcan0 010#00\n")
-            number += 1
+            rotations.append(1)
 
     rotator = threading.Thread(target=rotate)
     rotator.start()
@@ -168,4 +168,5 @@ def test_a_log_looked_at_while_its_recorder_rotates_is_never_missing(tmp_path):
     finally:
         stop.set()
         rotator.join()
+    assert rotations, "the recorder never rotated: the looks raced nothing"
     assert not refused, refused

@@ -18,7 +18,7 @@ def pytest_collection_modifyitems(items):
     vcan files to one worker, so that the loopback job (the VM) runs once. Those go first, then the
     end-to-end ones: the longest groups start first instead of running alone at the end. A test
     that loads both cores on purpose (``loaded_cores``) goes last, so that it does not starve the
-    VM's guest (the VM job took 254-569 s in the runs of 2026-12-16, by what ran beside it)."""
+    VM's guest (the VM job's time depends on what runs beside it)."""
     for item in items:
         group = "vcan" if item.get_closest_marker("vcan") else item.nodeid.split("::")[0]
         item.add_marker(pytest.mark.xdist_group(group))

@@ -19,6 +19,7 @@ import pytest
 from host_tools.contract.dbc import load_database
 from host_tools.contract.e2e import crc_ok
 from host_tools.traffic.monitor import RATE_TOLERANCE
+from tests.helpers.e2e_witness import COUNTER_COLUMNS, assert_device_lost_nothing, e2e_figures, frames_of
 
 pytestmark = pytest.mark.vcan
 
@@ -147,15 +148,19 @@ def test_monitor_prints_a_line_a_second_and_its_report_on_ctrl_c(bench):
     states = [m[1] for line in lines if (m := re.search(r" state=(\w+) ", line))]
     assert len(states) >= 3 and set(states) <= {"BOOT", "IDLE"} and states[-1] == "IDLE", states
 
-    # What the lines flag as an error: the two damaged host frames, once each (HostCommand: the
-    # second session's counter restart; SeqUploadBegin: the short frame), nothing else, and never
-    # a fault or the bus load. Their rates over the last 2-40 s are not judged here: in a starved
-    # guest the emulator runs in catch-up bursts that such windows see (ImuSync at 8-11 Hz per
-    # device second for a few lines, seen at load 18; Identity also goes out on each send's
-    # REQUEST_IDENTITY, as the DBC says); the rates over the whole run are, in the report below.
+    # What the lines flag: per message, the errors new in each interval (they add up to the report's
+    # figures, judged below), and never a fault or the bus load. Their rates over the last 2-40 s are
+    # not judged here: in a starved guest the emulator runs in catch-up bursts that such windows see
+    # (ImuSync at 8-11 Hz per device second for a few lines, seen at load 18; Identity also goes out
+    # on each send's REQUEST_IDENTITY, as the DBC says); the rates over the whole run are, below.
     problems = [p for line in lines for p in line.split(" problems: ", 1)[1].split("; ") if p != "none"]
-    errors = [p for p in problems if not re.fullmatch(r"\w+ at [\d.]+ Hz \(DBC [\d.]+\)", p)]
-    assert sorted(errors) == ["HostCommand +1 errors", "SeqUploadBegin +1 errors"], errors
+    flagged: dict[str, int] = {}
+    for problem in problems:
+        if re.fullmatch(r"\w+ at [\d.]+ Hz \(DBC [\d.]+\)", problem):
+            continue
+        new_errors = re.fullmatch(r"(\w+) \+(\d+) errors", problem)
+        assert new_errors, problem
+        flagged[new_errors[1]] = flagged.get(new_errors[1], 0) + int(new_errors[2])
 
     assert report[0].startswith("live on socketcan vcan0: "), report[:2]
     assert report[-1] == "faults seen: none"
@@ -171,12 +176,43 @@ def test_monitor_prints_a_line_a_second_and_its_report_on_ctrl_c(bench):
         rate, dbc = float(rows[name]["rate_hz"]), float(rows[name]["dbc_hz"])
         assert rate == pytest.approx(dbc * speed, rel=RATE_TOLERANCE), (name, rows[name], speed)
     assert float(rows["ImuFd"]["dbc_hz"]) == IMU_RATE_HZ
-    # no CRC, length or counter error, no lost frame or gap, but the two damaged host frames
-    expected = {("SeqUploadBegin", "corrupt"): 1, ("HostCommand", "cnt_err"): 1}
+    # The counter figures are the E2E rule applied to what the monitor's socket received, which
+    # is what candump's socket received, in the same order (one delivery loop feeds both):
+    # the two damaged host frames (SeqUploadBegin: the short frame; HostCommand: the second
+    # session's counter restart) and, for the device's messages, nothing but what a reordered
+    # delivery makes of its frames (a CI run of 2026-12-16: the guest kernel handed ImuFd 4-8
+    # and GimbalStatus 0-1 to both sockets after ImuFd 9-11 and GimbalStatus 2, timestamps in
+    # send order; 3 counter errors and 8 "lost" ImuFd frames by the rule, none lost on the bus).
+    db = load_database()
+    candump = bench.frames("candump.log")
     for name, row in rows.items():
-        for column in ("corrupt", "cnt_err", "lost", "gaps"):
-            assert int(row[column]) == expected.get((name, column), 0), (name, row)
+        figures = {column: int(row[column]) for column in COUNTER_COLUMNS}
+        assert figures in witnessed_windows(db, candump, name, int(row["frames"])), (name, row)
+    assert {name: n for name, row in rows.items()
+            if (n := sum(int(row[column]) for column in ("corrupt", "cnt_err", "lost")))} == flagged, lines
+    assert {column: int(rows["SeqUploadBegin"][column]) for column in COUNTER_COLUMNS} == {
+        "corrupt": 1, "cnt_err": 0, "lost": 0, "gaps": 0}
+    assert {column: int(rows["HostCommand"][column]) for column in COUNTER_COLUMNS} == {
+        "corrupt": 0, "cnt_err": 1, "lost": 0, "gaps": 0}
     assert (rows["HostCommand"]["frames"], rows["CommandAck"]["frames"]) == ("4", "3")
+
+
+def test_the_device_lost_no_frame_on_the_bus(bench):
+    """candump's recording of vcan0: the device's frames intact, their Counters without a gap
+    in the order of their timestamps (tests/helpers/e2e_witness.py)."""
+    db = load_database()
+    frames = bench.frames("candump.log")
+    assert len(frames_of(db.get_message_by_name("ImuFd"), frames)) > 100
+    assert_device_lost_nothing(db, frames)
+
+
+def witnessed_windows(db, candump: list[can.Message], name: str, frames: int) -> list[dict[str, int]]:
+    """The figures of every run of ``frames`` consecutive frames of message ``name`` in candump's
+    recording: the monitor listened from some moment after candump started until before it stopped."""
+    message = db.get_message_by_name(name)
+    seen = frames_of(message, candump)
+    assert len(seen) >= frames, (name, len(seen), frames)
+    return [e2e_figures(message, seen[start:start + frames]) for start in range(len(seen) - frames + 1)]
 
 
 def test_bus_flags_reach_socketcan(bench):

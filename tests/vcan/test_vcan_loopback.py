@@ -20,6 +20,7 @@ import pytest
 
 from host_tools.contract.dbc import load_database
 from host_tools.sequences.motions import parse_sequence
+from tests.helpers.e2e_witness import assert_device_lost_nothing, e2e_figures, frames_of
 
 pytestmark = pytest.mark.vcan
 
@@ -123,10 +124,16 @@ def test_two_process_run_over_socketcan(loopback_run, mode, tmp_path):
     assert len(lines) == len(frames)
     assert not [line for line in lines if "Unknown frame id" in line]
 
+    # Nothing lost or damaged on the bus; rins-host decode's counter errors are the E2E rule on
+    # candump's order, which is none unless the kernel delivered frames out of order
+    # (docs/vcan.md: a CI run of 2026-12-16); no CRC or length error.
+    assert_device_lost_nothing(db, frames)
     decoded = decode_with_rins_host(candump_log, tmp_path / "candump.npz")
     integrity = {k: int(v) for k, v in decoded.items() if k.startswith("integrity.") and
-                 (k.endswith(".crc_errors") or k.endswith(".counter_errors"))}
+                 k.endswith((".crc_errors", ".length_errors"))}
     assert integrity and not any(integrity.values()), integrity
+    counter_errors = {m.name: int(decoded[f"integrity.{m.name}.counter_errors"]) for m in db.messages}
+    assert counter_errors == {m.name: e2e_figures(m, frames_of(m, frames))["cnt_err"] for m in db.messages}
     assert decoded["unknown_ids"].size == 0
 
     # The device said who it is, with the DBC version the host holds ("1.0").

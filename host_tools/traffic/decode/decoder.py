@@ -26,7 +26,9 @@ IMU reassembly:
   minus ``SYNC_WINDOW_SAMPLES`` (ImuSync names the latest sample sent, so later frames
   are newer). Frames before the first ImuSync are placed by continuity and anchored
   to it. An old frame sent again is dropped (``_place``), also when sent more than
-  ``SYNC_WINDOW_SAMPLES`` late (outside the window of the syncs around it). A
+  ``SYNC_WINDOW_SAMPLES`` late (outside the window of the syncs around it). A frame
+  delivered out of order, 1 to ``SYNC_WINDOW_SAMPLES - 1`` samples behind the newest of
+  its message and of a sample not yet received, takes its sample (``late_frames``). A
   sample is kept only when all four frames are present and intact;
 - fd: ImuFd carries the full 32-bit counter (unwrapped the same way past 2**32);
 - a missing sample is never filled: it is a row of the gap table, with reason
@@ -51,7 +53,7 @@ from host_tools.canbus.follow import Follow
 from host_tools.canbus.frames import ERROR, EXTENDED, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.contract.compiled import CompiledDbc, compiled_dbc
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_database
-from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
+from host_tools.contract.e2e import batch_crc_ok, check_counters, counter_mod, out_of_order
 from host_tools.contract.layouts import MessageLayout, rows_within_tables
 from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
@@ -433,7 +435,7 @@ class LogDecoder:
                 self._warn_once("no ImuSync before the IMU frames: the sample counter is unwrapped by "
                                 "continuity only")
             state = self.state[name]
-            full, table = self._place(table, state, (known_counter, between))
+            full, table, late_full, late_table = self._place(table, state, (known_counter, between))
             if bad.size:
                 # a CRC-failed frame most likely held the sample after the kept frame before it
                 before = np.searchsorted(table["_index"], bad) - 1
@@ -443,8 +445,11 @@ class LogDecoder:
             if full.size:
                 state.last_full, state.last_low = int(full[-1]), int(table["Counter"][-1])
             self.imu.add(name, full, {k: v for k, v in table.items() if not k.startswith("_")})
+            if late_full.size:
+                self.imu.add_late(name, late_full, {k: v for k, v in late_table.items() if not k.startswith("_")})
         self._advance_sync(sync_counter)
-        self._emit(self.imu.take(final=final))
+        for columns in self.imu.take(final=final):
+            self._emit(columns)
 
     def _place(self, table: dict[str, np.ndarray], state: _MessageState, syncs: tuple[np.ndarray, np.ndarray]):
         """Full sample counters of one message's frames (``full_counters``) and the frames kept;
@@ -458,6 +463,10 @@ class LogDecoder:
         before (``not_stale``; after a loss of 4032 to 4095 samples without syncs that drops
         up to a sync interval of good frames too, which then show as a gap). Placing again
         without the dropped frames keeps the continuity right.
+
+        Returns the full counters and rows of the frames kept, in log order (increasing),
+        then those of the dropped frames that are late instead (``late_frames``: delivered
+        after newer ones, their sample not among the frames kept), in log order.
         """
         low = table["Counter"].astype(np.int64, copy=False)
         modulus = self.imu.counter_modulus
@@ -465,7 +474,7 @@ class LogDecoder:
         known_counter, between = syncs
         full = consecutive_full_counters(low, modulus, floor, known_counter, between)
         if full is not None:   # the usual frames: nothing stale, nothing dropped (the same as below)
-            return full, table
+            return full, table, full[:0], {}
         # each frame's bounds: the counters of the known syncs before and after it (NO_SYNC: none),
         # and which sync precedes it (-1: none)
         bounds = (np.repeat(np.concatenate([[NO_SYNC], known_counter]), between),
@@ -489,7 +498,9 @@ class LogDecoder:
                 break
             keep[np.flatnonzero(keep)[~newer]] = False
             full = self._placed(keep, low, state, bounds) if attempt < 7 else full[newer]
-        return full, dict(zip(table, _rows_of(keep, *table.values())))
+        late, late_full = late_frames(keep, low, full, floor, modulus)
+        return (full, dict(zip(table, _rows_of(keep, *table.values()))), late_full,
+                {k: v[late] for k, v in table.items()})
 
     def _placed(self, keep: np.ndarray, low: np.ndarray, state: _MessageState, bounds) -> np.ndarray:
         """``full_counters`` of the frames of ``keep``."""
@@ -519,9 +530,7 @@ class LogDecoder:
         if text not in self.summary.warnings:
             self.summary.warnings.append(text)
 
-    def _emit(self, columns: dict[str, np.ndarray] | None) -> None:
-        if columns is None:
-            return
+    def _emit(self, columns: dict[str, np.ndarray]) -> None:
         counter = columns["imu_sample_counter"]
         if self.summary.first_sample is None:
             self.summary.first_sample = int(counter[0])
@@ -606,7 +615,8 @@ def _order_warnings(summary: DecodeSummary) -> None:
     """Warn about frames out of order: timestamps going back, Counters broken in most frames."""
     if summary.backward_steps:
         summary.warnings.append(f"timestamps go back {summary.backward_steps} times within a message: the frames "
-                                "are out of order (a reversed, shuffled or merged log?); decoded in file order")
+                                "are out of order (a reversed, shuffled or merged log?); decoded in file order, IMU frames "
+                                f"up to {SYNC_WINDOW_SAMPLES - 1} samples late in their samples")
     jumbled = out_of_order((name, c.frames, c.counter_errors) for name, c in summary.integrity.items())
     if jumbled:
         summary.warnings.append(f"the Counter breaks its sequence in most frames of {', '.join(jumbled)}: the "
@@ -707,6 +717,37 @@ class _ChunkFrames:
                 part = np.ascontiguousarray(part)
             items = self._items[length] = part.view(f"V{length}")[:, 0]
         return items
+
+
+def late_frames(keep: np.ndarray, low: np.ndarray, full: np.ndarray, floor: int,
+                modulus: int) -> tuple[np.ndarray, np.ndarray]:
+    """The frames ``_place`` dropped that were delivered late, not sent again: (their rows,
+    their full counters).
+
+    A dropped frame whose Counter is 1 to ``SYNC_WINDOW_SAMPLES - 1`` behind the newest frame
+    kept before it (``full`` of the frames of ``keep``, in log order; ``floor``: the newest of
+    earlier chunks, -1 for none) holds that sample, unless a kept frame (or a late one before
+    it) already does: a frame queued out of order by the sender, or reordered on its way
+    (a starved SMP Linux guest hands vcan frames to the sockets out of order, docs/vcan.md).
+    ``ImuAssembler`` holds back that many samples, so the sample is not yet final.
+    """
+    dropped = np.flatnonzero(~keep)
+    if not dropped.size:
+        return dropped, full[:0]
+    before = np.searchsorted(np.flatnonzero(keep), dropped) - 1       # the kept frame just before each
+    newest = np.where(before >= 0, full[np.maximum(before, 0)] if full.size else floor, floor)
+    behind = counter_mod(newest - low[dropped], modulus)
+    late_full = newest - behind
+    late = (newest >= 0) & (behind >= 1) & (behind < SYNC_WINDOW_SAMPLES) & ~np.isin(late_full, full)
+    late[late] = _first_of_each(late_full[late])
+    return dropped[late], late_full[late]
+
+
+def _first_of_each(values: np.ndarray) -> np.ndarray:
+    """Bool mask of the first occurrence of each value."""
+    first = np.zeros(values.size, bool)
+    first[np.unique(values, return_index=True)[1]] = True
+    return first
 
 
 def _newer_than_before(full: np.ndarray, floor: int) -> np.ndarray | None:

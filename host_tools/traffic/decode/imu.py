@@ -13,6 +13,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from host_tools.contract.layouts import MessageLayout
+from host_tools.traffic.decode.counters import SYNC_WINDOW_SAMPLES
 
 HOLD_SAMPLES = 4096           # a sample this far behind the newest one is final even if a stream stalls
 
@@ -30,35 +31,67 @@ class ImuAssembler:
         self.fmt = fmt
         self.names = IMU_FORMATS[fmt]
         self.counter_modulus = 1 << layouts[self.names[0]].signal("Counter").length
-        self.pending: dict[str, dict[str, np.ndarray]] = {n: {} for n in self.names}
+        self.pending: dict[str, list[dict[str, np.ndarray]]] = {n: [] for n in self.names}   # tables in counter order
         self.newest = -1
+        self.taken_through = -1               # every sample up to this one is final (taken or missing)
         self.partial: list[np.ndarray] = []   # counters of samples with some but not all frames
         self.crc: list[np.ndarray] = []       # counters that a CRC-failed frame probably belonged to
         self.angle_last: tuple[float, float, float, float] | None = None  # wrapped, unwrapped (outer, inner)
 
     def add(self, name: str, full: np.ndarray, columns: dict[str, np.ndarray]) -> None:
+        """Frames of one message, full counters increasing and newer than those added before."""
         if full.size == 0:
             return
-        table = dict(columns, full=full)
-        old = self.pending[name]
-        self.pending[name] = table if not old else {k: np.concatenate([old[k], table[k]]) for k in table}
+        self.pending[name].append(dict(columns, full=full))
         self.newest = max(self.newest, int(full[-1]))
 
-    def take(self, final: bool) -> dict[str, np.ndarray] | None:
-        """Complete samples that can no longer gain a frame (all when ``final``), as IMU columns."""
-        lasts = [int(t["full"][-1]) for t in self.pending.values() if t]
+    def add_late(self, name: str, full: np.ndarray, columns: dict[str, np.ndarray]) -> None:
+        """Frames of one message delivered late (``decoder.late_frames``): each takes its place
+        among the pending ones, unless its sample is final or already pending."""
+        fresh = full > self.taken_through
+        if not fresh.any():
+            return
+        table = _joined(self.pending[name] + [{k: v[fresh] for k, v in dict(columns, full=full).items()}])
+        _, first = np.unique(table["full"], return_index=True)   # in counter order; the pending frame of a sample
+        self.pending[name] = [{k: v[first] for k, v in table.items()}]
+
+    def take(self, final: bool) -> list[dict[str, np.ndarray]]:
+        """Complete samples that can no longer gain a frame (all when ``final``), as batches of
+        IMU columns in counter order."""
+        lasts = [int(segments[-1]["full"][-1]) for segments in self.pending.values() if segments]
         if not lasts:
-            return None
-        bound = self.newest if final else max(min(lasts) if len(lasts) == len(self.names) else -1,
+            return []
+        # a late frame (up to SYNC_WINDOW_SAMPLES behind its message's newest) still finds its sample here
+        bound = self.newest if final else max(min(lasts) - SYNC_WINDOW_SAMPLES if len(lasts) == len(self.names) else -1,
                                               self.newest - HOLD_SAMPLES)
-        ready = {}
-        for name, table in self.pending.items():
-            if not table:
-                ready[name] = {"full": np.empty(0, np.int64)}
+        self.taken_through = max(self.taken_through, bound)
+        # first the samples up to the end of the frames held back before (a short join), then the
+        # rest of the newest frames (views, no copy)
+        held = [int(segments[-2]["full"][-1]) for segments in self.pending.values() if len(segments) > 1]
+        cuts = [max(held), bound] if held and max(held) < bound else [bound]
+        batches = [self._samples({name: self._pop_through(name, cut, cut == bound) for name in self.names})
+                   for cut in cuts]
+        return [columns for columns in batches if columns is not None]
+
+    def _pop_through(self, name: str, last: int, copy_rest: bool) -> dict[str, np.ndarray]:
+        """The pending frames of one message with a full counter up to ``last``, taken off;
+        with ``copy_rest``, the rest of a table cut there is copied (not a view holding the chunk)."""
+        taken, segments = [], self.pending[name]
+        while segments:
+            table = segments[0]
+            n = int(np.searchsorted(table["full"], last, side="right"))
+            if n == 0:
+                break
+            if n == table["full"].size:
+                taken.append(segments.pop(0))
                 continue
-            n = int(np.searchsorted(table["full"], bound, side="right"))
-            ready[name] = {k: v[:n] for k, v in table.items()}
-            self.pending[name] = {k: v[n:] for k, v in table.items()} if n < len(table["full"]) else {}
+            taken.append({k: v[:n] for k, v in table.items()})
+            segments[0] = {k: v[n:].copy() if copy_rest else v[n:] for k, v in table.items()}
+            break
+        return _joined(taken) if taken else {"full": np.empty(0, np.int64)}
+
+    def _samples(self, ready: dict[str, dict[str, np.ndarray]]) -> dict[str, np.ndarray] | None:
+        """IMU columns of the complete samples among the frames of ``ready``; the others are partial."""
         counters = [ready[n]["full"] for n in self.names]   # each strictly increasing
         complete = counters[0]
         if all(_same_counters(c, complete) for c in counters[1:]):   # every frame of every sample here
@@ -121,6 +154,13 @@ class ImuAssembler:
             out.append(steps)
         self.angle_last = (outer[-1], inner[-1], out[0][-1], out[1][-1])
         return out[0], out[1]
+
+
+def _joined(tables: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """One table of the rows of ``tables``, in order (the table itself when there is one)."""
+    if len(tables) == 1:
+        return tables[0]
+    return {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
 
 
 def _same_counters(a: np.ndarray, b: np.ndarray) -> bool:

@@ -1,8 +1,10 @@
-"""Property: an IMU frame sent again late (1 to 200 samples after its own, so also beyond
-the 64-sample sync window) is a repeat, never a loss of the real frames, and how the log
-is cut into chunks never changes the output."""
+"""Properties of IMU frames that arrive late: one sent again late (1 to 200 samples after its
+own, so also beyond the 64-sample sync window) is a repeat, never a loss of the real frames;
+one delivered out of order, less than the window behind, takes its sample; and how the log is
+cut into chunks never changes the output."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -80,3 +82,65 @@ def test_a_frame_resent_beyond_the_sync_window_loses_nothing(tmp_path, monkeypat
     log = tmp_path / "late.log"
     _record_with_resends(log, "classic", 4000, 3000, [(700, 65, 0), (1500, 100, 2), (2300, 125, 3)])
     _check(monkeypatch, log, 4000, 3000)
+
+
+def _record_reordered(path, fmt: str, first: int, n: int, moves: list[tuple[int, int, int]]) -> None:
+    """The stream of ``n`` samples from ``first`` delivered out of order: for each (at, run, delay),
+    the IMU frames of ``run`` samples from sample ``first + at`` (mod the samples) arrive after
+    those of ``delay`` more samples (the ImuSync frames stay where they are)."""
+    frames = list(imu_stream(n, fmt, first=first))
+    sample = [int(round(m.timestamp * RATE)) - 1 - first for m in frames]
+    delivery = [float(k) for k in sample]        # the sample after which each frame is delivered
+    for at, run, delay in moves:
+        start = at % n
+        for i, k in enumerate(sample):
+            if frames[i].arbitration_id != SYNC_ID and start <= k < start + run:
+                delivery[i] = start + run + delay - 1 + 0.5
+    order = sorted(range(len(frames)), key=lambda i: (delivery[i], i))
+    with LogRecorder(path) as rec:
+        for i in order:
+            rec.on_message_received(frames[i])
+
+
+def _imu_output(decoded: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The IMU and gap tables but the frames' receive times: python-can's candump writer
+    raises a timestamp that goes back to the one before it."""
+    return {k: v for k, v in decoded.items() if k.startswith(("imu_", "gimbal_", "gap_")) and k != "imu_rx_time_s"}
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    fmt=st.sampled_from(["classic", "fd"]),
+    first=st.integers(0, 20_000),
+    n=st.integers(250, 1200),
+    moves=st.lists(st.tuples(st.integers(0, 1200), st.integers(1, 10), st.integers(1, 53)), min_size=1,
+                   max_size=6),
+)
+def test_frames_delivered_out_of_order_take_their_samples_whatever_the_chunks(tmp_path_factory, monkeypatch, fmt,
+                                                                             first, n, moves):
+    """Frames up to 62 samples behind the newest of their message (here run + delay - 1 <= 62)
+    arrive late, not again: the IMU table and the gap table are those of the log in order."""
+    folder = tmp_path_factory.mktemp("reordered")
+    in_order, reordered = folder / "in_order.log", folder / "reordered.log"
+    _record_reordered(in_order, fmt, first, n, [])
+    _record_reordered(reordered, fmt, first, n, moves)
+    expected = _imu_output(_decoded(monkeypatch, in_order, *CHUNKINGS[0]))
+    assert expected["imu_sample_counter"].tolist() == list(range(first, first + n))
+    for chunking in CHUNKINGS:
+        got = _imu_output(_decoded(monkeypatch, reordered, *chunking))
+        assert got.keys() == expected.keys()
+        for key, values in expected.items():
+            assert np.array_equal(got[key], values, equal_nan=values.dtype.kind == "f"), (key, chunking)
+
+
+@pytest.mark.parametrize("fmt", ["classic", "fd"])
+def test_a_frame_delivered_a_window_late_is_a_lost_sample(tmp_path, monkeypatch, fmt):
+    """One sample's frames arriving after those of the 64 samples after it
+    (SYNC_WINDOW_SAMPLES behind the newest): too late to place, whatever the chunks."""
+    log = tmp_path / "late.log"
+    _record_reordered(log, fmt, 1000, 600, [(300, 1, 64)])
+    for chunking in CHUNKINGS:
+        decoded = _decoded(monkeypatch, log, *chunking)
+        assert 1300 not in decoded["imu_sample_counter"].tolist()
+        assert decoded["imu_sample_counter"].size == 599, chunking
+        assert (decoded["gap_start_counter"].tolist(), decoded["gap_length"].tolist()) == ([1300], [1]), chunking

@@ -36,8 +36,8 @@ def test_the_assembler_holds_no_array_of_a_chunk_it_has_handed_on():
                 refs.append(weakref.ref(full))
                 imu.add(name, full, table)
                 del full
-            columns = imu.take(final=True)
-            assert len(columns["imu_sample_counter"]) == 1000
-            del columns
+            batches = imu.take(final=True)
+            assert sum(len(columns["imu_sample_counter"]) for columns in batches) == 1000
+            del batches
         gc.collect()
         assert [r for r in refs if r() is not None] == [], fmt

@@ -72,12 +72,14 @@ def _assert_fast_is_general(case):
     modulus = 4096 if fmt == "classic" else 1 << 32
     floor = -1 if last_full is None else last_full
     fast = decoder_module.consecutive_full_counters(low, modulus, floor, syncs, between)
-    full, table = _placed(*case, fast=False)
+    full, table, late_full, late_table = _placed(*case, fast=False)
     if fast is not None:
-        assert table["Counter"].size == low.size   # nothing dropped
+        assert table["Counter"].size == low.size and late_full.size == 0   # nothing dropped, nothing late
         assert fast.dtype == full.dtype and np.array_equal(fast, full)
-    got_full, got_table = _placed(*case, fast=True)
+    got_full, got_table, got_late_full, got_late_table = _placed(*case, fast=True)
     assert np.array_equal(got_full, full) and np.array_equal(got_table["_index"], table["_index"])
+    assert np.array_equal(got_late_full, late_full)
+    assert np.array_equal(got_late_table.get("_index", got_late_full), late_table.get("_index", late_full))
     return fast is not None
 
 

@@ -56,20 +56,28 @@ def _check(monkeypatch, log, first: int, n: int) -> None:
     outputs = [_decoded(monkeypatch, log, *chunking) for chunking in CHUNKINGS]
     assert outputs[0]["imu_sample_counter"].tolist() == list(range(first, first + n))
     assert outputs[0]["gap_length"].size == 0
-    for other in outputs[1:]:
-        assert other.keys() == outputs[0].keys()
-        for key, values in outputs[0].items():
-            assert np.array_equal(other[key], values, equal_nan=values.dtype.kind == "f"), key
+    for other, chunking in zip(outputs[1:], CHUNKINGS[1:]):
+        _assert_same(other, outputs[0], chunking)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(
-    fmt=st.sampled_from(["classic", "fd"]),
-    first=st.integers(0, 20_000),
-    n=st.integers(250, 1500),
-    resends=st.lists(st.tuples(st.integers(0, 1500), st.integers(1, 200), st.integers(0, 3)), min_size=1,
-                     max_size=12),
-)
+def _assert_same(got: dict[str, np.ndarray], expected: dict[str, np.ndarray], chunking) -> None:
+    assert got.keys() == expected.keys()
+    for key, values in expected.items():
+        assert np.array_equal(got[key], values, equal_nan=values.dtype.kind == "f"), (key, chunking)
+
+
+FIXTURES_PER_EXAMPLE = settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def _streams(n_max: int, **events):
+    """hypothesis's ``given`` of an IMU format, the first sample, the number of samples, and ``events``."""
+    return given(fmt=st.sampled_from(["classic", "fd"]), first=st.integers(0, 20_000), n=st.integers(250, n_max),
+                 **events)
+
+
+@settings(FIXTURES_PER_EXAMPLE, max_examples=40)
+@_streams(1500, resends=st.lists(st.tuples(st.integers(0, 1500), st.integers(1, 200), st.integers(0, 3)),
+                                 min_size=1, max_size=12))
 def test_late_resends_are_repeats_whatever_the_chunks(tmp_path_factory, monkeypatch, fmt, first, n, resends):
     log = tmp_path_factory.mktemp("late") / "run.log"
     _record_with_resends(log, fmt, first, n, resends)
@@ -108,14 +116,9 @@ def _imu_output(decoded: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {k: v for k, v in decoded.items() if k.startswith(("imu_", "gimbal_", "gap_")) and k != "imu_rx_time_s"}
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(
-    fmt=st.sampled_from(["classic", "fd"]),
-    first=st.integers(0, 20_000),
-    n=st.integers(250, 1200),
-    moves=st.lists(st.tuples(st.integers(0, 1200), st.integers(1, 10), st.integers(1, 53)), min_size=1,
-                   max_size=6),
-)
+@settings(FIXTURES_PER_EXAMPLE, max_examples=30)
+@_streams(1200, moves=st.lists(st.tuples(st.integers(0, 1200), st.integers(1, 10), st.integers(1, 53)),
+                               min_size=1, max_size=6))
 def test_frames_delivered_out_of_order_take_their_samples_whatever_the_chunks(tmp_path_factory, monkeypatch, fmt,
                                                                              first, n, moves):
     """Frames up to 62 samples behind the newest of their message (here run + delay - 1 <= 62)
@@ -127,10 +130,7 @@ def test_frames_delivered_out_of_order_take_their_samples_whatever_the_chunks(tm
     expected = _imu_output(_decoded(monkeypatch, in_order, *CHUNKINGS[0]))
     assert expected["imu_sample_counter"].tolist() == list(range(first, first + n))
     for chunking in CHUNKINGS:
-        got = _imu_output(_decoded(monkeypatch, reordered, *chunking))
-        assert got.keys() == expected.keys()
-        for key, values in expected.items():
-            assert np.array_equal(got[key], values, equal_nan=values.dtype.kind == "f"), (key, chunking)
+        _assert_same(_imu_output(_decoded(monkeypatch, reordered, *chunking)), expected, chunking)
 
 
 @pytest.mark.parametrize("fmt", ["classic", "fd"])

@@ -170,5 +170,10 @@ def test_two_process_run_over_socketcan(loopback_run, mode, tmp_path):
     np.testing.assert_allclose(observed_deg, turned_deg, atol=0.5, err_msg=f"motions {executed}")
 
     # The host's own recording of the same run decodes as cleanly.
+    # (its socket got the frames in candump's order: the same counter rule on its own frames)
     own = decode_with_rins_host(d / "host.log", tmp_path / "host.npz")
-    assert not any(int(v) for k, v in own.items() if k.startswith("integrity.") and k.endswith("_errors"))
+    own_frames = list(can.CanutilsLogReader(d / "host.log"))
+    assert not any(int(v) for k, v in own.items() if k.startswith("integrity.") and k.endswith("_errors")
+                   and not k.endswith(".counter_errors"))
+    assert {m.name: int(own[f"integrity.{m.name}.counter_errors"]) for m in db.messages} == {
+        m.name: e2e_figures(m, frames_of(m, own_frames))["cnt_err"] for m in db.messages}

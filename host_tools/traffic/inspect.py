@@ -21,10 +21,16 @@ Definitions (per message of the DBC):
 - *counter errors*: intact frames whose Counter is not the previous intact one + 1
   (mod 2^bits), the rule ``decode`` applies too (``host_tools.contract.e2e.CounterCheck``,
   AUTOSAR E2E): a corrupt frame keeps no slot;
-- *lost*: frames missing from the intact stream by the counter (a jump of k > 1 is
-  k - 1 lost frames, for jumps up to half the counter's range; beyond that it is only a
-  counter error), so a corrupt frame between two intact ones is counted as lost too;
-- *gaps*: the number of places where frames were lost;
+- *lost*: frames missing from the intact stream by the counter (a jump of k > 1 from
+  the newest Counter is k - 1 lost frames, for jumps up to half the counter's range;
+  beyond that it is only a counter error), so a corrupt frame between two intact ones is
+  counted as lost too; but a frame that arrives *late*, up to ``LATE_WINDOW`` (64, or
+  half the counter's range if less) behind the newest Counter and with a Counter the
+  stream skipped, takes its slot back: it was delivered out of order, not lost
+  (``LossTracker``; a late frame is still a counter error by the E2E rule). A Counter
+  further behind starts the stream again from it;
+- *gaps*: the number of places where frames were lost (a gap whose every frame came
+  late is none);
 - *bus load*: the bus time of every frame seen, worst-case bit stuffing counted
   (``host_tools.traffic.busload.frame_time_s``), over the span of the timestamps; compared
   with the DBC's budget (``host_tools.traffic.busload.bus_budget``) for the IMU format and
@@ -52,8 +58,10 @@ from host_tools.traffic.busload import (
     frame_time_s,
     total_load,
 )
+from host_tools.traffic.decode.counters import SYNC_WINDOW_SAMPLES
 
 CHUNK_FRAMES = 8192
+LATE_WINDOW = SYNC_WINDOW_SAMPLES   # a frame this far behind the newest of its message is not late but out of sequence
 _PERIOD_EDGES_S = np.logspace(-6, 2, 8 * 1000 + 1)   # 1 us .. 100 s, 1000 bins per decade
 _PERIOD_CENTRES_S = np.sqrt(_PERIOD_EDGES_S[:-1] * _PERIOD_EDGES_S[1:])
 CLOCK_STEP_BACK_S = 1.0      # a stream step back this large is the clock going back, not reordering
@@ -77,11 +85,25 @@ class MessageStats:
     backward_steps: int = 0      # periods < 0 (the clock stepped back), left out of the rates and jitter
     largest_step_back_s: float = 0.0
     counter_errors: int = 0
-    lost: int = 0
-    gaps: int = 0
     first_s: float | None = None
     last_s: float | None = None
     _prev_counter: int | None = None
+    losses: LossTracker = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.losses = LossTracker(self.counter_modulus)
+
+    @property
+    def lost(self) -> int:
+        return self.losses.lost
+
+    @property
+    def gaps(self) -> int:
+        return self.losses.gaps
+
+    @property
+    def late(self) -> int:
+        return self.losses.late
     _period_hist: np.ndarray = field(default_factory=lambda: np.zeros(len(_PERIOD_CENTRES_S), np.int64))
     _period_n: int = 0
     _period_mean: float = 0.0
@@ -138,11 +160,79 @@ class MessageStats:
         if counters.size == 0:
             return
         check = check_counters(counters, self.counter_modulus, previous=self._prev_counter)
-        missing = check.missing
-        self.counter_errors += int(np.count_nonzero(check.errors))
-        self.lost += int(missing.sum())
-        self.gaps += int(np.count_nonzero(missing))
+        in_sequence = not check.errors.any()
+        self.counter_errors += 0 if in_sequence else int(np.count_nonzero(check.errors))
+        self.losses.add(counters, in_sequence and self.losses.newest == self._prev_counter)
         self._prev_counter = int(counters[-1])
+
+
+class LossTracker:
+    """Lost frames and gaps of one message's intact Counters, late frames given back
+    (the module docstring's *lost*).
+
+    ``newest`` is the newest Counter; ``holes`` the Counters skipped within ``window`` of it
+    (each with its gap), which a late frame may still fill.
+    """
+
+    def __init__(self, modulus: int):
+        self.modulus = modulus
+        self.window = min(LATE_WINDOW, modulus // 2)
+        self.newest: int | None = None
+        self.lost = self.gaps = self.late = 0
+        self.holes: dict[int, int] = {}        # a skipped Counter a late frame may still fill -> its gap
+        self.unfilled: dict[int, int] = {}     # a gap with holes in ``holes`` -> its Counters that have not come
+        self.tracked: dict[int, int] = {}      # and -> its holes in ``holes``
+        self._next_gap = 0
+
+    def add(self, counters: np.ndarray, in_sequence_from_newest: bool) -> None:
+        """Fold consecutive intact Counters. ``in_sequence_from_newest``: each the one
+        before + 1, the first ``newest`` + 1 (the usual chunk: no frame to look at)."""
+        if in_sequence_from_newest and not self.holes:
+            self.newest = int(counters[-1])
+            return
+        for counter in counters.tolist():
+            self._add_one(counter)
+
+    def _add_one(self, counter: int) -> None:
+        if self.newest is None:
+            self.newest = counter
+            return
+        step = (counter - self.newest) % self.modulus
+        if step == 0:                                 # the newest again
+            return
+        if step <= self.modulus // 2:                 # ahead: step - 1 frames skipped
+            if step > 1:
+                self.lost += step - 1
+                self.gaps += 1
+                gap, self._next_gap = self._next_gap, self._next_gap + 1
+                kept = range(max(1, step - self.window + 1), step)   # those a late frame may still fill
+                self.holes.update({(self.newest + k) % self.modulus: gap for k in kept})
+                self.unfilled[gap], self.tracked[gap] = step - 1, len(kept)
+            self.newest = counter
+            if self.holes:
+                self._forget_beyond_window()
+            return
+        if (self.modulus - step) >= self.window:      # too far behind: the stream starts again from it
+            self.newest, self.holes, self.unfilled, self.tracked = counter, {}, {}, {}
+            return
+        gap = self.holes.pop(counter, None)           # behind, within the window: late, or a repeat
+        if gap is None:
+            return
+        self.lost -= 1
+        self.late += 1
+        self.unfilled[gap] -= 1
+        if not self.unfilled[gap]:
+            self.gaps -= 1                            # every frame of the gap came late
+        self._untrack(gap)
+
+    def _forget_beyond_window(self) -> None:
+        for hole in [h for h in self.holes if (self.newest - h) % self.modulus >= self.window]:
+            self._untrack(self.holes.pop(hole))
+
+    def _untrack(self, gap: int) -> None:
+        self.tracked[gap] -= 1
+        if not self.tracked[gap]:
+            del self.tracked[gap], self.unfilled[gap]
 
 
 @dataclass
@@ -186,6 +276,11 @@ class InspectReport:
         if jumbled:
             lines.append(f"note: the Counter breaks its sequence in most frames of {', '.join(jumbled)}: the frames "
                          "are out of order (a reversed or shuffled log?), or not this device's")
+        late = [m for m in self.messages if m.late]
+        if late:
+            lines.append(f"note: {sum(m.late for m in late)} frames arrived after later frames of their message "
+                         f"({', '.join(f'{m.name} {m.late}' for m in late)}): delivered out of order, not lost "
+                         "(counter errors by the E2E rule all the same)")
         odd = sum(m.out_of_table for m in self.messages)
         if odd:
             lines.append(f"note: {odd} frames passed the CRC with values out of the DBC's value tables or ranges: "

@@ -378,7 +378,7 @@ def _problems(snap: Snapshot) -> list[str]:
     """Short texts for what is out of budget in a snapshot (the non-terminal line lists them)."""
     out = []
     for row in snap.rows:
-        if row.new_errors:
+        if row.new_errors > 0:   # (less than none when frames counted lost came late)
             out.append(f"{row.name} +{row.new_errors} errors")
         if row.off_rate:
             out.append(f"{row.name} at {row.checked_hz:.1f} Hz (DBC {row.dbc_hz:g})")

@@ -7,7 +7,8 @@ derives the corpus from them, seeded so that a failure can be replayed:
 
 truncated at many offsets, bit flips, random bytes over a span, garbage appended,
 mixed and wrong suffixes (one format's bytes under another's name), random IDs and
-payloads, frames reversed, shuffled and doubled (a log appended to itself), CRLF line
+payloads, frames reversed, shuffled, jumbled (each 6 in another order, as a starved SMP
+kernel delivered vcan frames once) and doubled (a log appended to itself), CRLF line
 ends, a UTF-8 byte-order mark, empty and header-only files.
 """
 
@@ -118,6 +119,9 @@ def damaged(bases: dict[str, Path], out: Path, *, large: bool = False, seed: int
             shuffled = frames[:]
             rng.shuffle(shuffled)
             corpus.append(Damaged(f"{tag}_shuffled", write_frames(out / f"{tag}_shuffled{suffix}", shuffled)))
+            jumbled = [m for start in range(0, len(frames), 6) for m in rng.sample(frames[start:start + 6],
+                                                                                  len(frames[start:start + 6]))]
+            corpus.append(Damaged(f"{tag}_jumbled", write_frames(out / f"{tag}_jumbled{suffix}", jumbled)))
             doubled = frames + [_shifted(m, frames[-1].timestamp + 0.01) for m in frames]
             corpus.append(Damaged(f"{tag}_doubled", write_frames(out / f"{tag}_doubled{suffix}", doubled)))
             noise = _random_frames(rng, 400 if large else 60, fd=(kind == "fd"), t0=frames[0].timestamp)

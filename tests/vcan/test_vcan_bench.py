@@ -188,8 +188,15 @@ def test_monitor_prints_a_line_a_second_and_its_report_on_ctrl_c(bench):
     for name, row in rows.items():
         figures = {column: int(row[column]) for column in COUNTER_COLUMNS}
         assert figures in witnessed_windows(db, candump, name, int(row["frames"])), (name, row)
-    assert {name: n for name, row in rows.items()
-            if (n := sum(int(row[column]) for column in ("corrupt", "cnt_err", "lost")))} == flagged, lines
+    # the lines' errors add up to the report's, but for the lost frames a later line gave back
+    # when they came late (a line shows no negative count)
+    late = re.search(r"^note: \d+ frames arrived after later frames of their message \(([^)]*)\)", "\n".join(report),
+                     re.MULTILINE)
+    late_frames = {name: int(n) for name, n in (part.split() for part in late[1].split(", "))} if late else {}
+    for name, row in rows.items():
+        errors = sum(int(row[column]) for column in ("corrupt", "cnt_err", "lost"))
+        assert errors <= flagged.get(name, 0) <= errors + late_frames.get(name, 0), (name, row, lines)
+    assert set(flagged) <= set(rows), (flagged, lines)
     assert {column: int(rows["SeqUploadBegin"][column]) for column in COUNTER_COLUMNS} == {
         "corrupt": 1, "cnt_err": 0, "lost": 0, "gaps": 0}
     assert {column: int(rows["HostCommand"][column]) for column in COUNTER_COLUMNS} == {

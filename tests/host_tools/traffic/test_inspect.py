@@ -14,6 +14,7 @@ from host_tools.cli import main
 from host_tools.contract.dbc import load_database
 from host_tools.traffic.decode.decoder import decode_log
 from host_tools.traffic.inspect import TrafficStats, format_report
+from tests.helpers.e2e_witness import e2e_figures
 from tests.helpers.synth_frames import encoded_frame, imu_stream
 
 
@@ -169,6 +170,52 @@ def test_bus_load_counts_worst_case_frames_over_the_span():
     assert report.measured_load() == pytest.approx(809 * 135 / 500_000, rel=0.01)
     text = "\n".join(report.format_load())
     assert "DBC budget" in text and "per second of device time" not in text
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data(), name=st.sampled_from(["DeviceStatus", "ImuClassicX", "ImuFd"]))
+def test_lost_and_gaps_give_back_the_frames_that_came_late(data, name):
+    """Frames dropped, corrupt, repeated, delivered a few frames late and re-sent from far back:
+    corrupt, cnt_err, lost and gaps are those of the rule written frame by frame
+    (tests/helpers/e2e_witness.py), at any chunking; a delivery only reordered loses nothing."""
+    db = load_database()
+    message = db.get_message_by_name(name)
+    sent = [m for m in imu_stream(160, "fd" if name == "ImuFd" else "classic", sync_every=1000)
+            if m.arbitration_id == message.frame_id] if name != "DeviceStatus" else _status_frames(160)
+    received = []
+    for i, msg in enumerate(sent):
+        fate = data.draw(st.sampled_from("kkkkkkkdcrlb"), label=f"fate {i}")
+        if fate == "c":
+            received.append(_corrupt(msg))
+        elif fate == "r":
+            received += [msg, msg]
+        elif fate == "l":      # after the next 1-5 frames
+            received.insert(len(received) + data.draw(st.integers(1, 5)), msg)
+        elif fate == "b":      # and an old one again, from 1 to 100 frames back
+            received += [msg, sent[max(0, i - data.draw(st.integers(1, 100)))]]
+        elif fate == "k":
+            received.append(msg)
+    expected = e2e_figures(message, received)
+    for chunk in (data.draw(st.integers(1, 40)), 10_000):
+        stats = TrafficStats(db, chunk_frames=chunk)
+        for msg in received:
+            stats(msg)
+        row = stats.report().by_name(name)
+        assert {"corrupt": row.corrupt, "cnt_err": row.counter_errors, "lost": row.lost, "gaps": row.gaps} == expected
+
+
+def test_a_reordered_delivery_loses_nothing_but_breaks_the_counter():
+    """ImuFd 4-8 delivered after 9-11, as a starved 2-vCPU guest did (docs/vcan.md)."""
+    frames = list(imu_stream(20, "fd", sync_every=1000))
+    frames = frames[:4] + frames[9:12] + frames[4:9] + frames[12:]
+    stats = TrafficStats(load_database(), chunk_frames=5)
+    for msg in frames:
+        stats(msg)
+    report = stats.report()
+    row = report.by_name("ImuFd")
+    assert (row.counter_errors, row.lost, row.gaps, row.late) == (3, 0, 0, 5)   # 9 after 3, 4 after 11, 12 after 8
+    assert ("note: 5 frames arrived after later frames of their message (ImuFd 5): delivered out of order, "
+            "not lost (counter errors by the E2E rule all the same)") in report.notes()
 
 
 def test_decode_and_inspect_count_the_same_counter_errors_on_the_same_log(tmp_path):

@@ -24,8 +24,8 @@ Definitions (per message of the DBC):
 - *lost*: frames missing from the intact stream by the counter (a jump of k > 1 from
   the newest Counter is k - 1 lost frames, for jumps up to half the counter's range;
   beyond that it is only a counter error), so a corrupt frame between two intact ones is
-  counted as lost too; but a frame that arrives *late*, up to ``LATE_WINDOW`` (64, or
-  half the counter's range if less) behind the newest Counter and with a Counter the
+  counted as lost too; but a frame that arrives *late*, less than ``LATE_WINDOW`` (64,
+  or half the counter's range if less) behind the newest Counter and with a Counter the
   stream skipped, takes its slot back: it was delivered out of order, not lost
   (``LossTracker``; a late frame is still a counter error by the E2E rule). A Counter
   further behind starts the stream again from it;

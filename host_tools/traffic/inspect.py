@@ -47,7 +47,7 @@ import can
 import numpy as np
 
 from host_tools.canbus.frames import BRS, ERROR, EXTENDED, FD, REMOTE, FrameBlock, concatenate
-from host_tools.contract.e2e import batch_crc_ok, check_counters, counter_mod, out_of_order
+from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
 from host_tools.contract.layouts import allowed_values, database_layouts, rows_within_tables
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import (
@@ -190,20 +190,8 @@ class LossTracker:
         if in_sequence_from_newest and not self.holes:
             self.newest = int(counters[-1])
             return
-        # the last frame of the run of Counters each the one before + 1 that each frame is in
-        breaks = np.flatnonzero(counter_mod(np.diff(counters), self.modulus) != 1)
-        run_last = np.append(breaks, counters.size - 1)[np.searchsorted(breaks, np.arange(counters.size))].tolist()
-        values = counters.tolist()
-        i = 0
-        while i < len(values):
-            if self.newest is not None and values[i] == (self.newest + 1) % self.modulus:
-                i = run_last[i]              # each the newest + 1 up to the run's end: no hole filled
-                self.newest = values[i]
-                if self.holes:
-                    self._forget_beyond_window()
-            else:
-                self._add_one(values[i])
-            i += 1
+        for counter in counters.tolist():
+            self._add_one(counter)
 
     def _add_one(self, counter: int) -> None:
         if self.newest is None:

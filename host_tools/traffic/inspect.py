@@ -161,7 +161,7 @@ class MessageStats:
             return
         check = check_counters(counters, self.counter_modulus, previous=self._prev_counter)
         in_sequence = not check.errors.any()
-        self.counter_errors += 0 if in_sequence else int(np.count_nonzero(check.errors))
+        self.counter_errors += int(np.count_nonzero(check.errors))
         self.losses.add(counters, in_sequence and self.losses.newest == self._prev_counter)
         self._prev_counter = int(counters[-1])
 

@@ -20,11 +20,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -179,28 +182,59 @@ def best_s(run, repeats: int, fresh: Path | None = None):
     """(best wall-clock seconds of ``repeats`` calls of ``run``, what the last call returned).
     ``fresh``: the output the call writes, removed before each call (not timed), so that each
     one writes a new file as the first decode of a log does (see ``readers``)."""
-    best, result = float("inf"), None
-    for _ in range(repeats):
-        if fresh is not None:
-            fresh.unlink(missing_ok=True)
-        start = time.perf_counter()
-        result = run()
-        best = min(best, time.perf_counter() - start)
-    return best, result
+    timing = interleaved({"run": (run, fresh)}, repeats)["run"]
+    return timing.best_s, timing.result
 
 
 def best_process(argv: list[str], repeats: int, fresh: Path | None = None) -> tuple[float, str]:
     """(best wall-clock seconds of ``repeats`` runs of the process ``argv``, its last stdout);
     ``fresh`` as in ``best_s``."""
-    return best_s(lambda: subprocess.run(argv, cwd=REPO, check=True, capture_output=True, text=True,
-                                         timeout=3600).stdout, repeats, fresh)
+    return best_s(lambda: _process(argv), repeats, fresh)
+
+
+def _process(argv: list[str]) -> str:
+    """Run ``argv`` from the repository; its stdout."""
+    return subprocess.run(argv, cwd=REPO, check=True, capture_output=True, text=True, timeout=3600).stdout
+
+
+@dataclass
+class Timing:
+    """Wall-clock seconds of the calls of one contender, and what its last call returned."""
+    seconds: list[float] = field(default_factory=list)
+    result: object = None
+
+    @property
+    def best_s(self) -> float:
+        return min(self.seconds)
+
+    @property
+    def median_s(self) -> float:
+        return statistics.median(self.seconds)
+
+
+def interleaved(contenders: dict[str, tuple[Callable[[], object], Path | None]], repeats: int) -> dict[str, Timing]:
+    """Each of ``contenders`` (label: (call, the output it writes or None: ``fresh`` of
+    ``best_s``)) called ``repeats`` times, in rounds of one call of each: a 0.1-s decode and
+    the 1-s reader it is compared with then sample the same moments of a shared machine, not
+    two stretches of it (back to back, the decode's best of 3 spans 0.3 s; a neighbour busy
+    that long takes the second core from its inflate thread, and up to 30 % of its speed)."""
+    timings = {label: Timing() for label in contenders}
+    for _ in range(repeats):
+        for label, (run, fresh) in contenders.items():
+            if fresh is not None:
+                fresh.unlink(missing_ok=True)
+            start = time.perf_counter()
+            timings[label].result = run()
+            timings[label].seconds.append(time.perf_counter() - start)
+    return timings
 
 
 def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     """python-can's reader alone, the vectorised reader alone, today's path and the vectorised
-    path end to end (file -> .npz), in one run on the same logs, each the best of ``repeats``.
-    The last column is issue 15's ratio: the vectorised path file -> .npz against python-can's
-    reader alone (which builds the frames and decodes nothing).
+    path end to end (file -> .npz), in one run on the same logs, each the best of ``repeats``,
+    called in turns (``interleaved``). The last columns are issue 15's ratio: the vectorised
+    path file -> .npz against python-can's reader alone (which builds the frames and decodes
+    nothing), of the best times and of the median ones.
 
     Each decode writes a new .npz, as the first decode of a log does; replacing an existing
     output is printed below the table. (Before session 5 a replace cost about 18 ms more on
@@ -208,9 +242,10 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     size is now reserved up front, ``OutputSet.open``, so the rename finds no delayed blocks.)"""
     db = load_database()
     print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process, best of "
-          f"{repeats} ({load()})")
+          f"{repeats}, called in turns ({load()})")
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
-          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}")
+          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}"
+          f"{'(medians)':>10}")
     logs = {}
     replacing = []
     for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S),
@@ -219,18 +254,21 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
         frames = write_log(log, minutes, t0=t0)
         if not t0:
             logs[suffix] = log
-        python_can_s, n = best_s(lambda: sum(1 for _ in can.LogReader(log)), repeats)
-        vector_s, m = best_s(lambda: sum(len(b) for b in open_log(log)), repeats)
-        assert n == m == frames
         today_npz, vector_npz = directory / "today.npz", directory / "vector.npz"
-        today_s, today = best_s(lambda: decode_log(log, today_npz, db, python_can=True), repeats, today_npz)
-        decode_s, vector = best_s(lambda: decode_log(log, vector_npz, db), repeats, vector_npz)
-        replace_s, _ = best_s(lambda: decode_log(log, vector_npz, db), repeats)
-        replacing.append(f"{label} {replace_s:.3f} s ({python_can_s / replace_s:.1f}x)")
+        t = interleaved({"python-can": (lambda: sum(1 for _ in can.LogReader(log)), None),
+                         "vector": (lambda: sum(len(b) for b in open_log(log)), None),
+                         "today": (lambda: decode_log(log, today_npz, db, python_can=True), today_npz),
+                         "decode": (lambda: decode_log(log, vector_npz, db), vector_npz),
+                         "replace": (lambda: decode_log(log, vector_npz, db), None)}, repeats)
+        assert t["python-can"].result == t["vector"].result == frames
+        today, vector = t["today"].result, t["decode"].result
         assert today.samples == vector.samples == int(minutes * 60 * RATE_HZ) and not vector.gaps
-        print(f"{label:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / vector_s:>14,.0f}"
-              f"{python_can_s / vector_s:>6.1f}x{frames / today_s:>16,.0f}{frames / decode_s:>17,.0f}"
-              f"{today_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x")
+        python_can_s, decode_s, replace_s = t["python-can"].best_s, t["decode"].best_s, t["replace"].best_s
+        replacing.append(f"{label} {replace_s:.3f} s ({python_can_s / replace_s:.1f}x)")
+        print(f"{label:<6}{frames:>9}{frames / python_can_s:>21,.0f}{frames / t['vector'].best_s:>14,.0f}"
+              f"{python_can_s / t['vector'].best_s:>6.1f}x{frames / t['today'].best_s:>16,.0f}"
+              f"{frames / decode_s:>17,.0f}{t['today'].best_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x"
+              f"{t['python-can'].median_s / t['decode'].median_s:>9.1f}x")
     print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has")
     print(f"  each decode wrote a new .npz; replacing an existing one instead, the vectorised path (and its ratio "
           f"to python-can's reader): {', '.join(replacing)}")
@@ -254,14 +292,19 @@ print(decoded)
 
 
 def processes(logs: dict[str, Path], directory: Path, repeats: int) -> None:
-    """Whole processes, start-up included: `rins-host decode` against the hand-written peer."""
+    """Whole processes, start-up included: `rins-host decode` against the hand-written peer,
+    called in turns (``interleaved``)."""
     host = [sys.executable, "-m", "host_tools.cli"]
-    print(f"== whole processes (best of {repeats}; start-up included; each decode writes a new .npz), {load()}")
-    print(f"{'log':<6}{'LogReader + Message.decode s':>30}{'rins-host decode s':>20}{'ratio':>8}")
+    print(f"== whole processes (best of {repeats}, called in turns; start-up included; each decode writes a new "
+          f".npz), {load()}")
+    print(f"{'log':<6}{'LogReader + Message.decode s':>30}{'rins-host decode s':>20}{'ratio':>8}{'(medians)':>10}")
     for suffix, log in logs.items():
-        peer = best_process([sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)], repeats)[0]
-        ours = best_process([*host, "decode", str(log), "-o", str(directory / "p.npz")], repeats, directory / "p.npz")[0]
-        print(f"{suffix:<6}{peer:>30.2f}{ours:>20.2f}{peer / ours:>7.1f}x")
+        peer = [sys.executable, "-c", _PEER, str(log), str(DEFAULT_DBC_PATH)]
+        ours = [*host, "decode", str(log), "-o", str(directory / "p.npz")]
+        t = interleaved({"peer": (lambda: _process(peer), None), "ours": (lambda: _process(ours), directory / "p.npz")},
+                        repeats)
+        print(f"{suffix:<6}{t['peer'].best_s:>30.2f}{t['ours'].best_s:>20.2f}"
+              f"{t['peer'].best_s / t['ours'].best_s:>7.1f}x{t['peer'].median_s / t['ours'].median_s:>9.1f}x")
     small = directory / "small.blf"
     write_log(small, 0.5)
     print(f"== start-up and import (best of {repeats})")
@@ -340,7 +383,7 @@ def main() -> None:
     parser.add_argument("--mmap-threshold", type=int, metavar="BYTES",
                         help="the long-log table with glibc's mmap threshold fixed (e.g. 131072)")
     args = parser.parse_args()
-    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 1, 4, 24], 3)
+    n_frames, minutes, hours, repeats = (200_000, 2, [1], 1) if args.quick else (1_000_000, 10, [10 / 60, 1, 4, 24], 5)
     hours = args.hours or hours
     with tempfile.TemporaryDirectory(prefix="bench_decode.") as tmp:
         if not args.memory_only:

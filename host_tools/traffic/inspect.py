@@ -47,7 +47,7 @@ import can
 import numpy as np
 
 from host_tools.canbus.frames import BRS, ERROR, EXTENDED, FD, REMOTE, FrameBlock, concatenate
-from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
+from host_tools.contract.e2e import batch_crc_ok, check_counters, counter_mod, out_of_order
 from host_tools.contract.layouts import allowed_values, database_layouts, rows_within_tables
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import (
@@ -190,8 +190,15 @@ class LossTracker:
         if in_sequence_from_newest and not self.holes:
             self.newest = int(counters[-1])
             return
-        for counter in counters.tolist():
-            self._add_one(counter)
+        # runs of Counters each the one before + 1: [starts[k], starts[k + 1])
+        starts = [0, *(np.flatnonzero(counter_mod(np.diff(counters), self.modulus) != 1) + 1).tolist(), counters.size]
+        for first, end in zip(starts[:-1], starts[1:]):
+            for i in range(first, end):
+                counter = int(counters[i])
+                self._add_one(counter)
+                if self.newest == counter:     # the rest of the run: each the newest + 1
+                    self._advance(end - i - 1)
+                    break
 
     def _add_one(self, counter: int) -> None:
         if self.newest is None:
@@ -224,6 +231,18 @@ class LossTracker:
         if not self.unfilled[gap]:
             self.gaps -= 1                            # every frame of the gap came late
         self._untrack(gap)
+
+    def _advance(self, frames: int) -> None:
+        """``frames`` Counters, each the newest + 1 (``_add_one`` of each, at once): the newest
+        moves on, and the holes it leaves ``window`` or more behind on the way are forgotten
+        (counted from where it was: after more than ``modulus`` frames it is back where it
+        started, and a hole it passed must not come back)."""
+        if frames <= 0:
+            return
+        behind = {h: (self.newest - h) % self.modulus for h in self.holes}
+        self.newest = (self.newest + frames) % self.modulus
+        for hole in [h for h, d in behind.items() if d + frames >= self.window]:
+            self._untrack(self.holes.pop(hole))
 
     def _forget_beyond_window(self) -> None:
         for hole in [h for h in self.holes if (self.newest - h) % self.modulus >= self.window]:

@@ -183,8 +183,9 @@ def test_lost_and_gaps_give_back_the_frames_that_came_late(data, name):
     sent = [m for m in imu_stream(160, "fd" if name == "ImuFd" else "classic", sync_every=1000)
             if m.arbitration_id == message.frame_id] if name != "DeviceStatus" else _status_frames(160)
     received = []
+    fates = data.draw(st.sampled_from(["kkkkkkkdcrlb", "k" * 30 + "dlb"]), label="fates")   # (long runs in turn)
     for i, msg in enumerate(sent):
-        fate = data.draw(st.sampled_from("kkkkkkkdcrlb"), label=f"fate {i}")
+        fate = data.draw(st.sampled_from(fates), label=f"fate {i}")
         if fate == "c":
             received.append(_corrupt(msg))
         elif fate == "r":
@@ -202,6 +203,21 @@ def test_lost_and_gaps_give_back_the_frames_that_came_late(data, name):
             stats(msg)
         row = stats.report().by_name(name)
         assert {"corrupt": row.corrupt, "cnt_err": row.counter_errors, "lost": row.lost, "gaps": row.gaps} == expected
+
+
+def test_a_hole_left_behind_stays_lost_after_a_run_round_the_counter():
+    """DeviceStatus's 4-bit Counter: frame 3 lost, then more than 16 frames in sequence, so the
+    newest comes round to just past 3 again; frame 3 re-sent then is stale, not the lost one
+    come late (the run skipped at once must forget the hole as each frame in turn would)."""
+    frames = _status_frames(40)
+    frames = frames[:3] + frames[4:37] + [frames[3]] + frames[37:]
+    expected = e2e_figures(load_database().get_message_by_name("DeviceStatus"), frames)
+    for chunk in (1, 7, 10_000):
+        stats = TrafficStats(load_database(), chunk_frames=chunk)
+        for msg in frames:
+            stats(msg)
+        row = stats.report().by_name("DeviceStatus")
+        assert (row.lost, row.gaps, row.late) == (expected["lost"], expected["gaps"], 0) == (1, 1, 0)
 
 
 def test_a_reordered_delivery_loses_nothing_but_breaks_the_counter():

@@ -66,7 +66,20 @@ import numpy as np
 from zlib_ng import zlib_ng
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
+from host_tools.canbus.frames import (
+    BRS,
+    ERROR,
+    ESI,
+    EXTENDED,
+    FD,
+    REMOTE,
+    RX,
+    Damage,
+    FrameBlock,
+    LogReadError,
+    byte_rows,
+    concatenate,
+)
 from host_tools.canbus.prefetch import prefetch
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
@@ -123,7 +136,7 @@ def _rows(arr: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
     """The ``width`` bytes at each offset, as an (m, width) array (zeros past the end of ``arr``)."""
     if arr.size < width or (offsets.size and int(offsets.max()) + width > arr.size):
         arr = np.concatenate([arr, np.zeros(width, np.uint8)])
-    return np.lib.stride_tricks.sliding_window_view(arr, width)[offsets]
+    return byte_rows(arr, offsets, width)
 
 
 def _field(rows: np.ndarray, at: int, dtype: str) -> np.ndarray:

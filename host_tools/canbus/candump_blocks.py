@@ -43,7 +43,20 @@ from typing import NamedTuple
 import numpy as np
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
+from host_tools.canbus.frames import (
+    BRS,
+    ERROR,
+    ESI,
+    EXTENDED,
+    FD,
+    REMOTE,
+    RX,
+    Damage,
+    FrameBlock,
+    LogReadError,
+    byte_rows,
+    concatenate,
+)
 from host_tools.canbus.prefetch import prefetch
 
 BLOCK_BYTES = 1 << 20       # (1 MiB: its arrays stay in the caches; 8 MiB took 1.4x as long)
@@ -262,7 +275,7 @@ def _rows(padded: np.ndarray, starts: np.ndarray, lines: np.ndarray, width: int)
     step = int(starts[lines[1]]) - first if count > 1 else width
     if count == 1 or (lines[-1] - lines[0] == count - 1 and int(starts[lines[-1]]) - first == (count - 1) * step):
         return np.lib.stride_tricks.as_strided(padded[first:], (count, width), (step, 1), writeable=False)
-    return np.lib.stride_tricks.sliding_window_view(padded, width)[starts[lines]]
+    return byte_rows(padded, starts[lines], width)
 
 
 def _assemble(pieces: list[tuple[np.ndarray, tuple]], ok: np.ndarray) -> FrameBlock:

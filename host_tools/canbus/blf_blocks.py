@@ -66,21 +66,9 @@ import numpy as np
 from zlib_ng import zlib_ng
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import (
-    BRS,
-    ERROR,
-    ESI,
-    EXTENDED,
-    FD,
-    REMOTE,
-    RX,
-    Damage,
-    FrameBlock,
-    LogReadError,
-    byte_rows,
-    concatenate,
-)
+from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.canbus.prefetch import prefetch
+from host_tools.canbus.raw_bytes import byte_rows
 
 FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")   # python-can's FILE_HEADER_STRUCT
 OBJ_HEADER_BASE = struct.Struct("<4sHHLL")             # signature, header size, version, size, type

@@ -43,21 +43,9 @@ from typing import NamedTuple
 import numpy as np
 
 from host_tools.canbus.follow import Follow
-from host_tools.canbus.frames import (
-    BRS,
-    ERROR,
-    ESI,
-    EXTENDED,
-    FD,
-    REMOTE,
-    RX,
-    Damage,
-    FrameBlock,
-    LogReadError,
-    byte_rows,
-    concatenate,
-)
+from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.canbus.prefetch import prefetch
+from host_tools.canbus.raw_bytes import byte_rows
 
 BLOCK_BYTES = 1 << 20       # (1 MiB: its arrays stay in the caches; 8 MiB took 1.4x as long)
 BLOCK_QUEUE = 12            # blocks parsed ahead of the caller: more than one decoder chunk (200k frames)

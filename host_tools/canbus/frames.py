@@ -159,13 +159,3 @@ def concatenate(blocks: list[FrameBlock]) -> FrameBlock:
         row += len(b)
     return FrameBlock(*(np.concatenate([getattr(b, f) for b in blocks])
                         for f in ("timestamp_s", "arbitration_id", "flags", "dlc", "length")), payload)
-
-
-def byte_rows(data: np.ndarray, offsets: np.ndarray, width: int) -> np.ndarray:
-    """The ``width`` bytes at each of ``offsets`` in the 1-D C-contiguous uint8 ``data``, as a new
-    (len(offsets), width) array; every row must lie within ``data``. Each row is copied as one
-    ``np.void`` item of a stride-1 view: half the time of fancy-indexing a
-    ``sliding_window_view`` (1.0 against 2.2 ms for 126 k rows of 16 bytes, 1.2 against 2.6 ms
-    of 128; ``np.take`` on the items is 50x slower)."""
-    items = np.ndarray((data.size - width + 1,), f"V{width}", buffer=data, strides=(1,))
-    return items[offsets].view(np.uint8).reshape(len(offsets), width)

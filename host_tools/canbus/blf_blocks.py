@@ -404,8 +404,8 @@ def _chain_records(arr: np.ndarray, start: int, ends: np.ndarray, start_s: float
                 return block, stop, None
             rest, stop, problem = _chain_records(arr, stop, ends, start_s)
             return concatenate([block, rest]), stop, problem
-    offsets, stop, problem = _object_chain(arr, start)
-    return _stream_records(arr, offsets, ends, start_s), stop, problem
+    offsets, stop, problem, headers = _object_chain(arr, start)
+    return _stream_records(arr, offsets, ends, start_s, headers), stop, problem
 
 
 def _uniform_records(rows: np.ndarray, offsets: np.ndarray | None, ends: np.ndarray,
@@ -419,31 +419,33 @@ def _uniform_records(rows: np.ndarray, offsets: np.ndarray | None, ends: np.ndar
     return None
 
 
-def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
+def _object_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None, tuple | None]:
     """The objects of the stream from ``start``: (their offsets, where the unparsed rest
-    starts, a problem or None). The rest is an object continued by the next container, as
-    python-can carries it; a problem is where python-can raises BLFParseError."""
+    starts, a problem or None, their ``_base_headers`` when found on the way or None). The
+    rest is an object continued by the next container, as python-can carries it; a problem
+    is where python-can raises BLFParseError."""
     n = arr.size
     uniform = _uniform_chain(arr, start)
     if uniform is not None:
-        return uniform
+        return (*uniform, None)
     c = _candidates(arr, start)
     if c.size and c[0] - start <= 4:
         whole = c + 16 <= n
         size = np.zeros(c.size, np.int64)
         needed = np.zeros(c.size, np.int64)
-        _, _, size[whole], _, needed[whole] = _base_headers(arr, c[whole])
+        headers = _base_headers(arr, c[whole])     # (whole: the candidates but the last few)
+        size[whole], needed[whole] = headers[2], headers[4]
         nxt = c + size
         linked = (c[1:] >= nxt[:-1]) & (c[1:] <= nxt[:-1] + 4)
         if linked.all() and not (whole & (size < 16)).any():
             done = whole & (nxt <= n) & (c + needed <= n)
             count = int(np.argmin(done)) if not done.all() else c.size
-            offsets = c[:count]
+            offsets, headers = c[:count], tuple(field[:count] for field in headers)
             stop = int(nxt[count - 1]) if count else start
             if count == c.size and stop + 8 <= n:
-                return offsets, stop, "could not find the next object"
-            return offsets, stop, None
-    return _walk(arr, start)
+                return offsets, stop, "could not find the next object", headers
+            return offsets, stop, None, headers
+    return (*_walk(arr, start), None)
 
 
 def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None] | None:
@@ -464,7 +466,7 @@ def _uniform_chain(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | 
     offsets = np.arange(start, stop, size, dtype=np.int64)
     if stop + 8 > n:
         return offsets, stop, None
-    rest, stop, problem = _object_chain(arr, stop)
+    rest, stop, problem, _ = _object_chain(arr, stop)
     return np.concatenate([offsets, rest]), stop, problem
 
 
@@ -510,8 +512,10 @@ def _walk(arr: np.ndarray, start: int) -> tuple[np.ndarray, int, str | None]:
         pos = at + obj_size
 
 
-def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float) -> FrameBlock:
-    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields)."""
+def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, start_s: float,
+                    headers: tuple | None = None) -> FrameBlock:
+    """The CAN records among the objects at ``offsets`` as a FrameBlock (python-can's fields);
+    ``headers``: their ``_base_headers``, when the chain had them (else read here)."""
     if offsets.size == 0:
         return FrameBlock.empty()
     stride = int(offsets[1] - offsets[0]) if offsets.size > 1 else 0
@@ -521,7 +525,7 @@ def _stream_records(arr: np.ndarray, offsets: np.ndarray, ends: np.ndarray, star
                                                                  (stride, 1)), offsets, ends, start_s)
         if block is not None:
             return block
-    header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets)
+    header_size, version, obj_size, obj_type, needed = _base_headers(arr, offsets) if headers is None else headers
     keep = np.isin(obj_type, list(RECORD_BYTES)) & ((version == 1) | (version == 2))
     if not keep.any():
         return FrameBlock.empty()

@@ -9,9 +9,10 @@ Message.decode; start-up and import time; peak memory and speed on a 24-hour log
 
 Logs are synthetic classic IMU streams at 200 Hz (4 frames a sample, ImuSync every 20
 samples), written by python-can's own writers (the 10-minute ones through the host's
-LogRecorder). The 24-hour BLF (70 million frames) is written by ``write_blf_fast``,
-numpy building the very bytes python-can's BLFWriter writes (checked byte for byte on a
-short log below), because python-can's writer needs a ``can.Message`` for each of them.
+LogRecorder); the readers table has an FD .blf too (one ImuFd frame a sample). The
+24-hour BLF (70 million frames) is written by ``write_blf_fast``, numpy building the very
+bytes python-can's BLFWriter writes (checked byte for byte on a short log below), because
+python-can's writer needs a ``can.Message`` for each of them.
 Prints figures only; nothing here asserts a speed. The machine is shared: the load
 average is printed beside the figures.
 """
@@ -241,18 +242,20 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     this machine's ext4: ``auto_da_alloc`` wrote the new file back at the rename. The .npz's
     size is now reserved up front, ``OutputSet.open``, so the rename finds no delayed blocks.)"""
     db = load_database()
-    print(f"== readers and decode on the same {minutes:g}-minute classic IMU log (200 Hz), in-process, best of "
+    print(f"== readers and decode on the same {minutes:g}-minute IMU logs (200 Hz, classic; FD.blf: CAN FD), in-process, best of "
           f"{repeats}, called in turns ({load()})")
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}"
           f"{'(medians)':>10}")
     logs = {}
     replacing = []
-    for label, suffix, t0 in ((".blf", ".blf", 0.0), (".log", ".log", 0.0), (".log*", ".log", EPOCH_S),
-                              (".mf4", ".mf4", 0.0)):   # .mf4: python-can's MF4Reader against asammdf's columns
-        log = directory / f"e2e{'_epoch' if t0 else ''}{suffix}"
-        frames = write_log(log, minutes, t0=t0)
-        if not t0:
+    for label, suffix, t0, fmt in ((".blf", ".blf", 0.0, "classic"), (".log", ".log", 0.0, "classic"),
+                                   (".log*", ".log", EPOCH_S, "classic"),
+                                   (".mf4", ".mf4", 0.0, "classic"),   # python-can's MF4Reader against asammdf's columns
+                                   ("FD.blf", ".blf", 0.0, "fd")):     # ImuFd (48 bytes) and ImuSync, not in issue 15
+        log = directory / f"e2e{'_epoch' if t0 else ''}{'_fd' if fmt == 'fd' else ''}{suffix}"
+        frames = write_log(log, minutes, fmt=fmt, t0=t0)
+        if not t0 and fmt == "classic":
             logs[suffix] = log
         today_npz, vector_npz = directory / "today.npz", directory / "vector.npz"
         t = interleaved({"python-can": (lambda: sum(1 for _ in can.LogReader(log)), None),
@@ -269,7 +272,8 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
               f"{python_can_s / t['vector'].best_s:>6.1f}x{frames / t['today'].best_s:>16,.0f}"
               f"{frames / decode_s:>17,.0f}{t['today'].best_s / decode_s:>6.1f}x{python_can_s / decode_s:>32.1f}x"
               f"{t['python-can'].median_s / t['decode'].median_s:>9.1f}x")
-    print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has")
+    print(f"  .log*: the same frames with timestamps from {EPOCH_S:.0f} s (since 1970), as a recording from a bus has;"
+          " FD.blf: the IMU in CAN FD frames (ImuFd, one 48-byte frame a sample)")
     print(f"  each decode wrote a new .npz; replacing an existing one instead, the vectorised path (and its ratio "
           f"to python-can's reader): {', '.join(replacing)}")
     return logs

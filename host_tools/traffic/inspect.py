@@ -47,7 +47,7 @@ import can
 import numpy as np
 
 from host_tools.canbus.frames import BRS, ERROR, EXTENDED, FD, REMOTE, FrameBlock, concatenate
-from host_tools.contract.e2e import batch_crc_ok, check_counters, counter_mod, out_of_order
+from host_tools.contract.e2e import batch_crc_ok, check_counters, out_of_order
 from host_tools.contract.layouts import allowed_values, database_layouts, rows_within_tables
 from host_tools.device.observer import DeviceObserver
 from host_tools.traffic.busload import (
@@ -89,6 +89,10 @@ class MessageStats:
     last_s: float | None = None
     _prev_counter: int | None = None
     losses: LossTracker = field(init=False, repr=False)
+    _period_hist: np.ndarray = field(default_factory=lambda: np.zeros(len(_PERIOD_CENTRES_S), np.int64))
+    _period_n: int = 0
+    _period_mean: float = 0.0
+    _period_m2: float = 0.0      # sum of squared deviations from the mean (Chan et al.'s merge)
 
     def __post_init__(self) -> None:
         self.losses = LossTracker(self.counter_modulus)
@@ -104,10 +108,6 @@ class MessageStats:
     @property
     def late(self) -> int:
         return self.losses.late
-    _period_hist: np.ndarray = field(default_factory=lambda: np.zeros(len(_PERIOD_CENTRES_S), np.int64))
-    _period_n: int = 0
-    _period_mean: float = 0.0
-    _period_m2: float = 0.0      # sum of squared deviations from the mean (Chan et al.'s merge)
 
     @property
     def rate_hz(self) -> float | None:
@@ -160,9 +160,8 @@ class MessageStats:
         if counters.size == 0:
             return
         check = check_counters(counters, self.counter_modulus, previous=self._prev_counter)
-        in_sequence = not check.errors.any()
         self.counter_errors += int(np.count_nonzero(check.errors))
-        self.losses.add(counters, in_sequence and self.losses.newest == self._prev_counter)
+        self.losses.add(counters, check.errors)
         self._prev_counter = int(counters[-1])
 
 
@@ -184,14 +183,13 @@ class LossTracker:
         self.tracked: dict[int, int] = {}      # and -> its holes in ``holes``
         self._next_gap = 0
 
-    def add(self, counters: np.ndarray, in_sequence_from_newest: bool) -> None:
-        """Fold consecutive intact Counters. ``in_sequence_from_newest``: each the one
-        before + 1, the first ``newest`` + 1 (the usual chunk: no frame to look at)."""
-        if in_sequence_from_newest and not self.holes:
-            self.newest = int(counters[-1])
-            return
+    def add(self, counters: np.ndarray, breaks: np.ndarray) -> None:
+        """Fold consecutive intact Counters; ``breaks``: those that are not the one before + 1
+        (``CounterCheck.errors``; the first one's, against the Counter before them, is not used).
+        Each run of Counters in sequence is looked at frame by frame only until its frame is
+        the newest (the usual chunk: its first frame), then taken at once (``_advance``)."""
         # runs of Counters each the one before + 1: [starts[k], starts[k + 1])
-        starts = [0, *(np.flatnonzero(counter_mod(np.diff(counters), self.modulus) != 1) + 1).tolist(), counters.size]
+        starts = [0, *(np.flatnonzero(breaks[1:]) + 1).tolist(), counters.size]
         for first, end in zip(starts[:-1], starts[1:]):
             for i in range(first, end):
                 counter = int(counters[i])
@@ -208,16 +206,15 @@ class LossTracker:
         if step == 0:                                 # the newest again
             return
         if step <= self.modulus // 2:                 # ahead: step - 1 frames skipped
+            before = self.newest
+            self._advance(step)
             if step > 1:
                 self.lost += step - 1
                 self.gaps += 1
                 gap, self._next_gap = self._next_gap, self._next_gap + 1
                 kept = range(max(1, step - self.window + 1), step)   # those a late frame may still fill
-                self.holes.update({(self.newest + k) % self.modulus: gap for k in kept})
+                self.holes.update({(before + k) % self.modulus: gap for k in kept})
                 self.unfilled[gap], self.tracked[gap] = step - 1, len(kept)
-            self.newest = counter
-            if self.holes:
-                self._forget_beyond_window()
             return
         if (self.modulus - step) >= self.window:      # too far behind: the stream starts again from it
             self.newest, self.holes, self.unfilled, self.tracked = counter, {}, {}, {}
@@ -233,20 +230,17 @@ class LossTracker:
         self._untrack(gap)
 
     def _advance(self, frames: int) -> None:
-        """``frames`` Counters, each the newest + 1 (``_add_one`` of each, at once): the newest
-        moves on, and the holes it leaves ``window`` or more behind on the way are forgotten
-        (counted from where it was: after more than ``modulus`` frames it is back where it
-        started, and a hole it passed must not come back)."""
+        """The newest moves on ``frames`` Counters (a run in sequence, or a jump), and the holes
+        it leaves ``window`` or more behind on the way are forgotten (counted from where it
+        was: after more than ``modulus`` frames it is back where it started, and a hole it
+        passed must not come back)."""
         if frames <= 0:
             return
-        behind = {h: (self.newest - h) % self.modulus for h in self.holes}
+        if self.holes:
+            behind = {h: (self.newest - h) % self.modulus for h in self.holes}
+            for hole in [h for h, d in behind.items() if d + frames >= self.window]:
+                self._untrack(self.holes.pop(hole))
         self.newest = (self.newest + frames) % self.modulus
-        for hole in [h for h, d in behind.items() if d + frames >= self.window]:
-            self._untrack(self.holes.pop(hole))
-
-    def _forget_beyond_window(self) -> None:
-        for hole in [h for h in self.holes if (self.newest - h) % self.modulus >= self.window]:
-            self._untrack(self.holes.pop(hole))
 
     def _untrack(self, gap: int) -> None:
         self.tracked[gap] -= 1

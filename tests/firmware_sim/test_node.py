@@ -275,8 +275,10 @@ def test_gimbal_status_rates_and_winding_turns(rig):
     # memory stays bounded: the trajectory keeps only the motion in progress and after
     now_s = node.controller.now_s                  # read first: both only grow
     assert node.controller.trajectory.start_time_s > now_s - 4.5      # two 2 s motions and a tick or two
+    # two periods: +1440 deg. The DeviceStatus that counts the second cycle may come before the first
+    # GimbalStatus of the new turn (two messages, two rates): wait for that one (TimeoutError if never)
+    host.wait_for(lambda n, s: n == "GimbalStatus" and s["InnerTurns"] >= 4)
     gimbal = [s for n, s in host.frames if n == "GimbalStatus"]
-    assert max(s["InnerTurns"] for s in gimbal) >= 4                     # two periods: +1440 deg
     assert min(s["OuterTurns"] for s in gimbal) >= -1 and max(s["OuterTurns"] for s in gimbal) <= 1
     rates = {(round(s["OuterRate"], 3), round(s["InnerRate"], 3)) for s in gimbal}
     assert rates <= {(0.0, 0.0), (90.0, 0.0), (-90.0, 0.0), (0.0, 90.0), (0.0, -90.0)}

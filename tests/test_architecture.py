@@ -18,7 +18,7 @@ PACKAGES = ("host_tools", "firmware_sim")
 
 # layer -> the layers it may import (besides itself); base modules are their own layer
 BASE = {"host_tools.exceptions", "host_tools.earth", "host_tools.durations", "host_tools.error_config",
-        "host_tools.outputs", "host_tools.arguments", "host_tools.stop_signals"}
+        "host_tools.outputs", "host_tools.arguments", "host_tools.stop_signals", "host_tools.memory"}
 ALLOWED = {
     "base": set(),
     "contract": {"base"},

@@ -57,6 +57,7 @@ from host_tools.contract.e2e import batch_crc_ok, check_counters, counter_mod, o
 from host_tools.contract.layouts import MessageLayout, rows_within_tables
 from host_tools.device.observer import REBOOT_DROP_SAMPLES
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.memory import keep_freed_memory
 from host_tools.outputs import OutputSet
 from host_tools.traffic.decode.counters import (
     NO_SYNC,
@@ -570,7 +571,10 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
     and nothing is written. At a device reboot the IMU stream is split (``imu_run_start``).
     The files go through ``outputs`` (``host_tools.outputs``: temporaries, replaced on
     success; the caller has added ``output_paths(out_path)``); without it, one is made here.
+    From the first decode on, the process keeps the memory it frees for reuse
+    (``host_tools.memory.keep_freed_memory``: its chunks' arrays, not fresh pages each time).
     """
+    keep_freed_memory()
     out_path = Path(out_path)
     if outputs is None:
         with OutputSet(inputs=[log_path]) as own:

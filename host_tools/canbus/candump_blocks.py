@@ -48,7 +48,9 @@ from host_tools.canbus.prefetch import prefetch
 from host_tools.canbus.raw_bytes import byte_rows
 
 BLOCK_BYTES = 1 << 20       # (1 MiB: its arrays stay in the caches; 8 MiB took 1.4x as long)
-BLOCK_QUEUE = 12            # blocks parsed ahead of the caller: more than one decoder chunk (200k frames)
+JOINED_FRAMES = 200_000     # blocks joined into one, up to this many frames (the decoder's chunk: it takes one
+                            # as it comes, where it would join smaller ones on its own thread, the decoder's)
+JOINED_QUEUE = 2            # joined blocks parsed ahead of the caller
 MIN_LINE, MAX_LINE = 10, 255    # line lengths parsed here ("(0) c 123#" is the shortest); others: python-can's
 MAX_DIGITS = 18             # timestamp digits: their integer fits int64 (and is exact in binary64 below 2**53)
 EXACT = 2**53
@@ -91,11 +93,41 @@ class CandumpBlocks:
         self.last_time_s: float | None = None
 
     def __iter__(self) -> Iterator[FrameBlock]:
-        # parsed on a thread of its own, a few blocks ahead of the caller (the decoder): numpy
+        # parsed and joined on a thread of its own, ahead of the caller (the decoder): numpy
         # releases the GIL, so on two cores the two overlap
-        return prefetch(self._blocks(), BLOCK_QUEUE)
+        return prefetch(self._joined(self._blocks()), JOINED_QUEUE)
 
-    def _blocks(self) -> Iterator[FrameBlock]:
+    @staticmethod
+    def _joined(blocks: Iterator[FrameBlock | None]) -> Iterator[FrameBlock]:
+        """The blocks of ``blocks`` joined: the first alone, each next join up to twice the
+        frames of the one before and never past ``JOINED_FRAMES`` (unless one block is larger);
+        a None (no more data for now, a followed log) hands over what is joined so far, and so
+        does an exception, raised after it (a cut last line: every frame before it is yielded).
+        (Measured on a 10-minute .log, 1 MiB blocks of about 25,000 frames: the decode's
+        warm median 0.179 s joined this way, 0.201 s joined by the decoder.)"""
+        pending: list[FrameBlock] = []
+        frames, target = 0, 0
+        try:
+            for block in blocks:
+                if block is not None:
+                    pending.append(block)
+                    frames += len(block)
+                    if frames < target and frames + len(block) <= JOINED_FRAMES:   # (the next, if as large, fits)
+                        continue
+                if pending:
+                    yield pending[0] if len(pending) == 1 else concatenate(pending)
+                    target = min(2 * frames, JOINED_FRAMES)
+                    pending, frames = [], 0
+        except Exception:
+            if pending:
+                yield pending[0] if len(pending) == 1 else concatenate(pending)
+            raise
+        if pending:
+            yield pending[0] if len(pending) == 1 else concatenate(pending)
+
+    def _blocks(self) -> Iterator[FrameBlock | None]:
+        """The frames of the file, block by block; a None where a followed log has no more
+        data for now (before waiting for it)."""
         # one buffer for the whole file, reused (a fresh array per block costs more than
         # parsing it): the carried part of a line, the block read after it, PAD zero bytes
         buf = bytearray(self.block_bytes + PAD)
@@ -107,6 +139,8 @@ class CandumpBlocks:
                     buf.extend(bytes(len(buf)))
                 n = f.readinto(memoryview(buf)[have: len(buf) - PAD])
                 if not n:
+                    if self.follow:
+                        yield None
                     if self.follow and self.follow.wait():
                         continue
                     break

@@ -22,7 +22,7 @@ from can.io.blf import (
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from host_tools.canbus import blf_blocks
+from host_tools.canbus import blf_blocks, candump_blocks
 from host_tools.canbus.blf_blocks import BlfBlocks
 from host_tools.canbus.blocks import open_log
 from host_tools.canbus.candump_blocks import CandumpBlocks
@@ -84,6 +84,35 @@ def test_candump_reader_equals_python_can(tmp_path_factory, messages):
         assert_same(_read(CandumpBlocks(crlf, block_bytes=97)), FrameBlock.from_messages(can.CanutilsLogReader(crlf)))
 
 
+def _numbered(first: int, n: int) -> FrameBlock:
+    """``n`` frames whose timestamps are their numbers from ``first``."""
+    return FrameBlock(np.arange(first, first + n, dtype=np.float64), np.zeros(n, np.uint32), np.zeros(n, np.uint8),
+                      np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros((n, 0), np.uint8))
+
+
+def test_candump_blocks_are_joined_doubling_up_to_a_chunk_and_handed_over_when_the_data_pauses(monkeypatch):
+    monkeypatch.setattr(candump_blocks, "JOINED_FRAMES", 200)
+    parsed = [_numbered(25 * k, 25) for k in range(20)]
+    joined = list(CandumpBlocks._joined(iter(parsed)))
+    assert [len(b) for b in joined] == [25, 50, 100, 200, 125]     # the first alone, doubling, at most 200
+    assert_same(concatenate(joined), concatenate(parsed))
+    paused = parsed[:5] + [None] + parsed[5:7]                      # a followed log with no more data for now
+    assert [len(b) for b in CandumpBlocks._joined(iter(paused))] == [25, 50, 50, 50]
+
+
+def test_candump_blocks_joined_before_a_cut_line_are_handed_over_before_it_raises():
+    def parsed():
+        yield from (_numbered(25 * k, 25) for k in range(4))   # joined 25, 50, then the last one waiting
+        raise LogReadError(100, 99.0, "last line cut short")
+
+    got = []
+    with pytest.raises(LogReadError):
+        for block in CandumpBlocks._joined(parsed()):
+            got.append(block)
+    assert [len(b) for b in got] == [25, 50, 25]
+    assert_same(concatenate(got), _numbered(0, 100))
+
+
 def test_timestamps_of_any_digit_count_read_as_python_can_reads_them(tmp_path):
     """Whole and fraction digits of 0 to 18 (float() of the text, correctly rounded; beyond
     2**53 or 18 digits python-can's parser reads the line), leading zeros, no dot."""
@@ -127,8 +156,10 @@ def _vector_prefix(reader):
 
 
 @settings(settings.get_profile("readers"))
-@given(messages=frames(max_size=120), cut=st.floats(0.0, 1.0), suffix=st.sampled_from([".blf", ".log"]))
-def test_a_cut_file_reads_as_python_can_reads_it(tmp_path_factory, messages, cut, suffix):
+@given(messages=frames(max_size=120), cut=st.floats(0.0, 1.0), suffix=st.sampled_from([".blf", ".log"]),
+       block_bytes=st.sampled_from([61, 1 << 20]))
+def test_a_cut_file_reads_as_python_can_reads_it(tmp_path_factory, messages, cut, suffix, block_bytes):
+    """... the candump reader's blocks small (joined before the cut line raises) or whole."""
     path = tmp_path_factory.mktemp("cut") / f"x{suffix}"
     if suffix == ".blf":
         _write_blf(path, messages, 300, 6)
@@ -137,7 +168,7 @@ def test_a_cut_file_reads_as_python_can_reads_it(tmp_path_factory, messages, cut
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * cut)])
     ref, ref_stop = _python_can_prefix(path)
-    got, got_stop = _vector_prefix(BlfBlocks(path) if suffix == ".blf" else CandumpBlocks(path))
+    got, got_stop = _vector_prefix(BlfBlocks(path) if suffix == ".blf" else CandumpBlocks(path, block_bytes=block_bytes))
     assert_same(got, ref)
     assert got_stop == ref_stop
 

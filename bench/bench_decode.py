@@ -276,6 +276,8 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
           " FD.blf: the IMU in CAN FD frames (ImuFd, one 48-byte frame a sample)")
     print(f"  each decode wrote a new .npz; replacing an existing one instead, the vectorised path (and its ratio "
           f"to python-can's reader): {', '.join(replacing)}")
+    print("  from its first call on, decode_log keeps the memory it frees (host_tools.memory); every contender here"
+          " runs in the process it set that in")
     return logs
 
 

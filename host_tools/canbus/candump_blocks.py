@@ -115,15 +115,15 @@ class CandumpBlocks:
                     if frames < target and frames + len(block) <= JOINED_FRAMES:   # (the next, if as large, fits)
                         continue
                 if pending:
-                    yield pending[0] if len(pending) == 1 else concatenate(pending)
+                    yield concatenate(pending)
                     target = min(2 * frames, JOINED_FRAMES)
                     pending, frames = [], 0
         except Exception:
             if pending:
-                yield pending[0] if len(pending) == 1 else concatenate(pending)
+                yield concatenate(pending)
             raise
         if pending:
-            yield pending[0] if len(pending) == 1 else concatenate(pending)
+            yield concatenate(pending)
 
     def _blocks(self) -> Iterator[FrameBlock | None]:
         """The frames of the file, block by block; a None where a followed log has no more

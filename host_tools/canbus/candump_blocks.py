@@ -103,8 +103,9 @@ class CandumpBlocks:
         frames of the one before and never past ``JOINED_FRAMES`` (unless one block is larger);
         a None (no more data for now, a followed log) hands over what is joined so far, and so
         does an exception, raised after it (a cut last line: every frame before it is yielded).
-        (Measured on a 10-minute .log, 1 MiB blocks of about 25,000 frames: the decode's
-        warm median 0.179 s joined this way, 0.201 s joined by the decoder.)"""
+        (Measured on a 10-minute .log, 1 MiB blocks of about 25,000 frames, 8 rounds in turns:
+        the decode's warm median 0.180 s, against 0.203 s with the decoder joining them and its
+        memory not kept; a prototype of the join alone, 0.179 against 0.201 s.)"""
         pending: list[FrameBlock] = []
         frames, target = 0, 0
         try:
@@ -141,8 +142,8 @@ class CandumpBlocks:
                 if not n:
                     if self.follow:
                         yield None
-                    if self.follow and self.follow.wait():
-                        continue
+                        if self.follow.wait():
+                            continue
                     break
                 if self.follow:
                     self.follow.grew()

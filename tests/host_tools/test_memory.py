@@ -42,7 +42,7 @@ def test_freed_arrays_are_reused_once_kept_and_taken_afresh_by_default():
     assert _faults_of_the_third_array("keep") < pages // 20      # kept: the freed ones again
 
 
-def test_keep_freed_memory_says_it_is_set_and_is_set_once():
+def test_keep_freed_memory_says_it_is_set_on_every_call():
     from host_tools.memory import keep_freed_memory
 
     assert keep_freed_memory() is True

@@ -574,13 +574,13 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
     From the first decode on, the process keeps the memory it frees for reuse
     (``host_tools.memory.keep_freed_memory``: its chunks' arrays, not fresh pages each time).
     """
-    keep_freed_memory()
     out_path = Path(out_path)
     if outputs is None:
         with OutputSet(inputs=[log_path]) as own:
             for path in output_paths(out_path):
                 own.add(path, "-o")
             return decode_log(log_path, out_path, db, keep_imu_messages, follow, python_can, own)
+    keep_freed_memory()
     reader = open_log(log_path, follow=follow, python_can=python_can)
     db = _compiled(db)
     with Spool(out_path.parent, prefix=f".{out_path.name}.") as spool:

@@ -146,3 +146,18 @@ def test_a_signal_ends_following_while_the_reader_thread_waits(tmp_path, suffix,
             proc.wait(10)
     assert proc.returncode == 0 and "Traceback" not in err, err
     assert np.load(out)["imu_sample_counter"].size == 400
+
+
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+def test_a_log_with_no_frame_says_so_and_writes_nothing(tmp_path, suffix):
+    """Text in which no line is a candump frame, and a BLF of its header alone (python-can's
+    writer closed before any message): both read as no frame, refused in one line, nothing written."""
+    path = tmp_path / f"none{suffix}"
+    if suffix == ".log":
+        path.write_text("not a candump line\n# nor this\n\n")
+    else:
+        can.BLFWriter(path).stop()
+    result = run_host(["decode", path, "-o", tmp_path / "d.npz"])
+    assert_promise(result, (1,))
+    assert "no frame could be read (it holds no CAN frame); nothing written" in result.err, result.describe()
+    assert not (tmp_path / "d.npz").exists()

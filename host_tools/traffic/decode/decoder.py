@@ -596,7 +596,7 @@ def decode_log(log_path: str | Path, out_path: str | Path, db, keep_imu_messages
         decoder.runs.append((decoder.run_start_row, decoder.imu))
         summary = decoder.summary
         if summary.frames_read == 0:
-            why = f": {summary.stopped_at}" if summary.stopped_at else " (an empty log)"
+            why = f": {summary.stopped_at}" if summary.stopped_at else " (it holds no CAN frame)"
             raise CommandError(f"{log_path}: no frame could be read{why}; nothing written")
         _order_warnings(summary)
         gaps = _gaps_by_run(spool, decoder.runs)

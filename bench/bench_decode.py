@@ -62,6 +62,26 @@ def load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def fresh_memory_s(megabytes: int = 100, pause_s: float = 3.0) -> tuple[float, float]:
+    """Seconds numpy takes to fill ``megabytes`` of new memory (an mmap of its own, given back
+    when freed): just after the same amount was freed, and after a pause of ``pause_s``. On
+    these VMs the second is the host's price of taking a page back, which moves by the hour
+    (docs/decoding.md, "Memory, and what this machine makes it cost") and moves the decode's
+    figures (tens of MB of arrays and page cache) far more than python-can's reader's."""
+    size = megabytes * 10**6 // 8
+    np.ones(size)   # filled and freed at once
+    start = time.perf_counter()
+    just_freed = np.ones(size)
+    soon_s = time.perf_counter() - start
+    del just_freed
+    time.sleep(pause_s)
+    start = time.perf_counter()
+    after_pause = np.ones(size)
+    late_s = time.perf_counter() - start
+    del after_pause
+    return soon_s, late_s
+
+
 def batch_vs_cantools(n_frames: int) -> None:
     db = load_database()
     print(f"== batch decoder vs cantools Message.decode(decode_choices=False), {n_frames} frames each")
@@ -247,6 +267,9 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}"
           f"{'(medians)':>10}")
+    soon_s, late_s = fresh_memory_s()
+    print(f"  the host's price of fresh memory in this run: 100 MB filled in {soon_s:.3f} s just after a free, "
+          f"{late_s:.3f} s after a 3-s pause (docs/decoding.md)")
     logs = {}
     replacing = []
     for label, suffix, t0, fmt in ((".blf", ".blf", 0.0, "classic"), (".log", ".log", 0.0, "classic"),

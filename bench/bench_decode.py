@@ -264,12 +264,12 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     db = load_database()
     print(f"== readers and decode on the same {minutes:g}-minute IMU logs (200 Hz, classic; FD.blf: CAN FD), in-process, best of "
           f"{repeats}, called in turns ({load()})")
-    print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
-          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}"
-          f"{'(medians)':>10}")
     soon_s, late_s = fresh_memory_s()
     print(f"  the host's price of fresh memory in this run: 100 MB filled in {soon_s:.3f} s just after a free, "
           f"{late_s:.3f} s after a 3-s pause (docs/decoding.md)")
+    print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
+          f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}"
+          f"{'(medians)':>10}")
     logs = {}
     replacing = []
     for label, suffix, t0, fmt in ((".blf", ".blf", 0.0, "classic"), (".log", ".log", 0.0, "classic"),

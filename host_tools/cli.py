@@ -74,7 +74,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        p.set_defaults(_run=module.run, _parser=p)
     return parser
 
 
@@ -85,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(argv)
     parser = build_parser(argv[0] if argv else None)
     try:
-        args = parser.parse_args(argv)
+        args, unknown = parser.parse_known_args(argv)
+        if unknown:   # named by the subcommand that did not take them, pointing at its --help
+            args._parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     except SystemExit as exc:       # --help, --version, or argparse's one-line error
         return exc.code if isinstance(exc.code, int) else 0
     try:

@@ -58,14 +58,14 @@ import datetime
 import os
 import struct
 from collections.abc import Iterator
-from contextlib import closing
+from contextlib import closing, suppress
 from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
 from zlib_ng import zlib_ng
 
-from host_tools.canbus.follow import Follow
+from host_tools.canbus.follow import Follow, shrunk
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.canbus.prefetch import prefetch
 from host_tools.canbus.raw_bytes import byte_rows
@@ -131,6 +131,10 @@ def _field(rows: np.ndarray, at: int, dtype: str) -> np.ndarray:
     """Field ``dtype`` at byte ``at`` of every row (rows: any (m, w) uint8 array, w >= at + size)."""
     size = np.dtype(dtype).itemsize
     return rows[:, at: at + size].view(dtype)[:, 0]
+
+
+class _Shrunk(Exception):
+    """The followed file became shorter than what was read of it: ``_containers`` ends."""
 
 
 class BlfBlocks:
@@ -205,13 +209,13 @@ class BlfBlocks:
         (``_FLUSH``, ...) where a followed file has no more data yet, ("container" or
         "bytes", offset, reason) for a damaged stretch, (``_CUT``, offset, reason) last for a
         file cut short."""
-        with self.path.open("rb") as f:
+        with self.path.open("rb") as f, suppress(_Shrunk):   # (reported as a _CUT first)
             pos = self._read_header(f)
             while True:
                 f.seek(pos)
                 base = f.read(OBJ_HEADER_BASE.size)
                 if len(base) < OBJ_HEADER_BASE.size:
-                    if (yield from self._wait()):
+                    if (yield from self._wait(f)):
                         continue
                     if base:
                         yield _CUT, pos, f"BLF object header at byte {pos} cut short (recorder killed or file " \
@@ -220,7 +224,7 @@ class BlfBlocks:
                 signature, _, _, obj_size, obj_type = OBJ_HEADER_BASE.unpack(base)
                 if signature != b"LOBJ" or obj_size < OBJ_HEADER_BASE.size:
                     found = self._next_container(f, pos + 1)
-                    if found is None and (yield from self._wait()):
+                    if found is None and (yield from self._wait(f)):
                         continue
                     yield "bytes", pos, (f"no BLF object at byte {pos}; skipped "
                                          + ("to the end of the file" if found is None else f"{found - pos} bytes"))
@@ -232,7 +236,7 @@ class BlfBlocks:
                 available = os.fstat(f.fileno()).st_size - pos - OBJ_HEADER_BASE.size
                 body = f.read(max(0, min(obj_size - OBJ_HEADER_BASE.size, available)))
                 cut = len(body) < obj_size - OBJ_HEADER_BASE.size or len(f.read(obj_size % 4)) < obj_size % 4
-                if cut and (yield from self._wait()):
+                if cut and (yield from self._wait(f)):
                     continue
                 if obj_type == LOG_CONTAINER_TYPE:
                     yield from self._container(pos, body, cut)
@@ -243,12 +247,17 @@ class BlfBlocks:
                     self.follow.grew()
                 pos += obj_size + obj_size % 4
 
-    def _wait(self) -> Iterator[tuple[str, int, None]]:
-        """At the end of the data so far: following, have what is pending parsed and wait
-        for more (True: look again); else False."""
+    def _wait(self, f) -> Iterator[tuple[str, int, str | None]]:
+        """At the end of the data so far in ``f``: following, have what is pending parsed and
+        wait for more (True: look again); else False. A file now shorter than what was read of
+        it (``shrunk``) ends the stream: ``_CUT`` with the reason, then ``_Shrunk``."""
         if self.follow is None:
             return False
         yield _FLUSH, 0, None
+        problem = shrunk(f)
+        if problem:
+            yield _CUT, f.tell(), problem
+            raise _Shrunk
         return self.follow.wait()
 
     def _read_header(self, f) -> int:

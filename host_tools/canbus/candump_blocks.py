@@ -42,7 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from host_tools.canbus.follow import Follow
+from host_tools.canbus.follow import Follow, shrunk
 from host_tools.canbus.frames import BRS, ERROR, ESI, EXTENDED, FD, REMOTE, RX, Damage, FrameBlock, LogReadError, concatenate
 from host_tools.canbus.prefetch import prefetch
 from host_tools.canbus.raw_bytes import byte_rows
@@ -141,6 +141,9 @@ class CandumpBlocks:
                 n = f.readinto(memoryview(buf)[have: len(buf) - PAD])
                 if not n:
                     if self.follow:
+                        problem = shrunk(f)
+                        if problem:
+                            raise LogReadError(self.frames, self.last_time_s, problem)
                         yield None
                         if self.follow.wait():
                             continue

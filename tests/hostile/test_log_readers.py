@@ -7,6 +7,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
 
 import can
@@ -161,3 +162,29 @@ def test_a_log_with_no_frame_says_so_and_writes_nothing(tmp_path, suffix):
     assert_promise(result, (1,))
     assert "no frame could be read (it holds no CAN frame); nothing written" in result.err, result.describe()
     assert not (tmp_path / "d.npz").exists()
+
+
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+def test_follow_of_a_log_recorded_again_in_place_stops_with_what_it_read(tmp_path, suffix):
+    """The followed log truncated and written again from its start (a second recording to the
+    same name, a shorter one so far): not read on as if it went on; what was read is decoded and
+    the shrinking named (exit 1)."""
+    log = tmp_path / f"live{suffix}"
+    with can.Logger(log) as writer:
+        for msg in imu_stream(600, "classic"):
+            writer.on_message_received(msg)
+    again = log.read_bytes()[: log.stat().st_size // 4]
+
+    def record_again_soon():
+        time.sleep(0.6)
+        with log.open("r+b") as f:     # in place, as a recorder opening the name for writing does
+            f.truncate(0)
+            f.write(again)
+
+    rewrite = threading.Thread(target=record_again_soon)
+    rewrite.start()
+    result = run_host(["decode", log, "-o", tmp_path / "d.npz", "--follow", "--idle", "3"])
+    rewrite.join()
+    assert_promise(result, (1,))
+    assert "shrank to" in result.err and "while it was followed" in result.err, result.describe()
+    assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 600

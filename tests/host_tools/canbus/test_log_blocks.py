@@ -113,6 +113,50 @@ def test_candump_blocks_joined_before_a_cut_line_are_handed_over_before_it_raise
     assert_same(concatenate(got), _numbered(0, 100))
 
 
+class _RewrittenAtFirstWait:
+    """A ``Follow`` whose first wait finds the file written again from its start (a new, shorter
+    recording in place), then says to look again; the second wait gives up."""
+
+    def __init__(self, path, new_bytes: bytes):
+        self.path, self.new_bytes, self.waits = path, new_bytes, 0
+
+    def grew(self):
+        pass
+
+    def wait(self):
+        self.waits += 1
+        if self.waits == 1:
+            self.path.write_bytes(self.new_bytes)
+            return True
+        return False
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log"])
+def test_a_followed_log_that_shrinks_stops_with_every_frame_read_before(tmp_path, suffix):
+    """Followed, a file now shorter than what was read of it is not read on (its bytes there are
+    another recording's): every frame read before, then a LogReadError saying it shrank."""
+    messages = [can.Message(timestamp=0.01 * i, arbitration_id=0x100 + i % 4, data=bytes([i % 256] * 8))
+                for i in range(3000)]
+    path = tmp_path / f"live{suffix}"
+    if suffix == ".blf":
+        _write_blf(path, messages, flush_every=500)
+    else:
+        with can.CanutilsLogWriter(path) as writer:
+            for msg in messages:
+                writer.on_message_received(msg)
+    whole = path.read_bytes()
+    (tmp_path / f"copy{suffix}").write_bytes(whole)
+    recorded = FrameBlock.from_messages(list(can.LogReader(tmp_path / f"copy{suffix}")))
+    follow = _RewrittenAtFirstWait(path, whole[: len(whole) // 3])
+    reader = (BlfBlocks if suffix == ".blf" else CandumpBlocks)(path, follow=follow)
+    got = []
+    with pytest.raises(LogReadError, match=r"shrank to \d+ bytes while it was followed, below the \d+ bytes read"):
+        for block in reader:
+            got.append(block)
+    assert follow.waits == 1 and not reader.damaged
+    assert_same(concatenate(got), recorded)
+
+
 def test_timestamps_of_any_digit_count_read_as_python_can_reads_them(tmp_path):
     """Whole and fraction digits of 0 to 18 (float() of the text, correctly rounded; beyond
     2**53 or 18 digits python-can's parser reads the line), leading zeros, no dot."""

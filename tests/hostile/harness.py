@@ -12,6 +12,8 @@ import logging
 import os
 import subprocess
 import sys
+import threading
+import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,6 +71,21 @@ def run_host(argv: list[str], cwd: Path | None = None) -> Outcome:
         logging.getLogger().removeHandler(records)
         os.chdir(old)
     return Outcome([str(a) for a in argv], status, out.getvalue(), err.getvalue())
+
+
+def run_host_while(argv: list[str], change, after_s: float = 0.6) -> Outcome:
+    """``run_host(argv)`` while ``change()`` runs on a thread ``after_s`` seconds in (a followed
+    log changed under the reader: replaced, recorded again); the thread is joined before returning."""
+    def later():
+        time.sleep(after_s)
+        change()
+
+    changer = threading.Thread(target=later)
+    changer.start()
+    try:
+        return run_host(argv)
+    finally:
+        changer.join()
 
 
 def run_process(argv: list[str], timeout_s: float = 60.0, cwd: Path | None = None) -> Outcome:

@@ -7,7 +7,6 @@ import signal
 import struct
 import subprocess
 import sys
-import threading
 import time
 
 import can
@@ -15,7 +14,7 @@ import numpy as np
 import pytest
 
 from tests.helpers.synth_frames import imu_stream
-from tests.hostile.harness import assert_promise, run_host
+from tests.hostile.harness import assert_promise, run_host, run_host_while
 
 
 def _blf(path, n=400):
@@ -175,16 +174,12 @@ def test_follow_of_a_log_recorded_again_in_place_stops_with_what_it_read(tmp_pat
             writer.on_message_received(msg)
     again = log.read_bytes()[: log.stat().st_size // 4]
 
-    def record_again_soon():
-        time.sleep(0.6)
+    def record_again():
         with log.open("r+b") as f:     # in place, as a recorder opening the name for writing does
             f.truncate(0)
             f.write(again)
 
-    rewrite = threading.Thread(target=record_again_soon)
-    rewrite.start()
-    result = run_host(["decode", log, "-o", tmp_path / "d.npz", "--follow", "--idle", "3"])
-    rewrite.join()
+    result = run_host_while(["decode", log, "-o", tmp_path / "d.npz", "--follow", "--idle", "3"], record_again)
     assert_promise(result, (1,))
     assert "shrank to" in result.err and "while it was followed" in result.err, result.describe()
     assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 600

@@ -8,7 +8,6 @@ import resource
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import can
@@ -18,7 +17,7 @@ import pytest
 from host_tools.canbus.logs import LogRecorder
 from host_tools.canbus.rotated import log_set
 from tests.helpers.synth_frames import imu_stream
-from tests.hostile.harness import REPO, assert_promise, run_host
+from tests.hostile.harness import REPO, assert_promise, run_host, run_host_while
 
 SAMPLES = 2000
 
@@ -327,15 +326,8 @@ def test_follow_of_a_log_replaced_by_a_new_recording_stops_with_what_it_read(tmp
             writer.on_message_received(msg)
     fresh = tmp_path / "fresh.log"
     fresh.write_bytes(log.read_bytes())
-
-    def replace_soon():
-        time.sleep(0.6)
-        fresh.replace(log)
-
-    swap = threading.Thread(target=replace_soon)
-    swap.start()
-    result = run_host(["decode", log, "-o", tmp_path / "d.npz", "--follow", "--idle", "2"])
-    swap.join()
+    result = run_host_while(["decode", log, "-o", tmp_path / "d.npz", "--follow", "--idle", "2"],
+                            lambda: fresh.replace(log))
     assert_promise(result, (1,))
     assert "now holds another file" in result.err
     assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 300

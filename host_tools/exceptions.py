@@ -5,6 +5,8 @@ processes): they pickle as their class, message and attributes, whatever their
 subclass's ``__init__`` takes (``device.link.CommandRejected`` needs an ack).
 """
 
+from pathlib import Path
+
 
 def _rebuild(cls, message: str, state: dict):
     """Unpickle an error without calling its class's ``__init__``."""
@@ -29,3 +31,14 @@ class CommandError(_Picklable):
     def __init__(self, message: str, exit_status: int = 1):
         super().__init__(message)
         self.exit_status = exit_status
+
+
+def no_such_file(path: str | Path, what: str = "file") -> UsageError:
+    """The error for an input ``path`` that names no regular file, saying what it names instead:
+    nothing, a folder, or a pipe, socket or device (reading a pipe would block)."""
+    path = Path(path)
+    if path.is_dir():
+        return UsageError(f"{path}: a folder, not a {what}")
+    if path.exists():
+        return UsageError(f"{path}: not a regular file (a pipe, a socket or a device), so no {what}")
+    return UsageError(f"{path}: no such {what}")

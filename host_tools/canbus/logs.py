@@ -70,7 +70,7 @@ from host_tools.canbus.formats import (
 from host_tools.canbus.frames import LogReadError
 from host_tools.canbus.rotated import SetStream, check_log, part_name
 from host_tools.durations import parse_duration_s
-from host_tools.exceptions import UsageError
+from host_tools.exceptions import UsageError, no_such_file
 
 
 def parse_rotation(text: str) -> tuple[str, float]:
@@ -326,7 +326,7 @@ def read_log(path: str | Path, whole_set: bool = True) -> Iterator[can.Message]:
     if whole_set:
         files, problem = check_log(path)
     elif not path.is_file():
-        raise UsageError(f"{path}: no such log file")
+        raise no_such_file(path, "log file")
     else:
         files, problem = [path], None
     yield from SetStream(path, files, problem, _read_one, lambda msg: (1, msg.timestamp, msg.timestamp))

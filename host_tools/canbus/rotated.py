@@ -44,7 +44,7 @@ from pathlib import Path
 
 from host_tools.canbus.formats import check_content, read_suffix
 from host_tools.canbus.frames import Damage, LogReadError
-from host_tools.exceptions import UsageError
+from host_tools.exceptions import no_such_file
 
 _ROTATED = re.compile(r"_(\d{4}-\d{2}-\d{2}T\d{6})_#(\d+)$")
 DATED_S = 631152000.0    # 1990-01-01 in Unix time: python-can's BLF writer's test for a date
@@ -148,7 +148,7 @@ def check_log(path: str | Path) -> tuple[list[Path], str | None]:
         mode = None
     if mode is None or not stat.S_ISREG(mode):
         if mode is not None or not (path.parent.is_dir() and earlier_parts(path)):
-            raise UsageError(f"{path}: no such log file")
+            raise no_such_file(path, "log file")
         files, problem = set_files(path)
         files = [f for f in files if f != path]
         problem = problem or _missing_base(path, files)

@@ -33,7 +33,7 @@ from typing import Iterator
 
 import numpy as np
 
-from host_tools.exceptions import CommandError, UsageError
+from host_tools.exceptions import CommandError, UsageError, no_such_file
 from host_tools.nav.error_forcing import gimbal_rotation_p
 
 #: Default largest gap bridged by the hold rule, samples.
@@ -241,7 +241,7 @@ def load_decoded(path: str | os.PathLike) -> dict:
     demand, see :func:`npz_arrays`), unchecked."""
     where = os.fspath(path)
     if not Path(where).is_file():
-        raise UsageError(f"{where}: no such file")
+        raise no_such_file(where)
     try:
         return npz_arrays(where)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:

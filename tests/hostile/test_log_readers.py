@@ -183,3 +183,18 @@ def test_follow_of_a_log_recorded_again_in_place_stops_with_what_it_read(tmp_pat
     assert_promise(result, (1,))
     assert "shrank to" in result.err and "while it was followed" in result.err, result.describe()
     assert np.load(tmp_path / "d.npz")["imu_sample_counter"].size == 600
+
+
+@pytest.mark.parametrize("command", [["decode", "-o", "out.npz"], ["inspect"], ["nav", "-o", "out.npz"]])
+@pytest.mark.parametrize("kind", ["folder", "pipe"])
+def test_a_log_name_that_is_no_regular_file_is_refused_for_what_it_is(tmp_path, command, kind):
+    """A folder or a named pipe given as the log (nav: its INPUT, a log or an npz): one line saying
+    what it is, exit 2 (both were "no such log file" or "no such file"; reading a pipe would block)."""
+    import os
+
+    log = tmp_path / "run.log"
+    log.mkdir() if kind == "folder" else os.mkfifo(log)
+    result = run_host([command[0], log, *command[1:]], cwd=tmp_path)
+    assert_promise(result, (2,))
+    assert ("a folder, not a" if kind == "folder" else "not a regular file (a pipe") in result.err, result.describe()
+    assert not (tmp_path / "out.npz").exists()

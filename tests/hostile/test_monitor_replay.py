@@ -132,7 +132,7 @@ def test_monitor_replay_keeps_the_promise_and_reports_what_inspect_reports(corpu
     (["{log_as}.txt"], 2, "unsupported log format"),          # was a traceback in the replay thread, exit 0
     (["{log_as}.blf"], 2, "format mismatch"),                 # a candump log named .blf: the same
     (["{missing}"], 2, "no such log file"),
-    (["{folder}"], 2, "no such log file"),
+    (["{folder}"], 2, "a folder, not a log file"),
     (["{log}", "--speed", "1e-300", "--duration", "0.3s"], 0, None),   # was OverflowError in the thread
     (["{log}", "--speed", "1e-320", "--duration", "0.3s"], 0, None),
     (["{log}", "--speed", "1e308"], 0, None),

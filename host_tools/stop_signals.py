@@ -29,3 +29,14 @@ def on_stop_signals(handler: Callable[[int, object], None]):
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+def stop_on_signals():
+    """Within the block, SIGINT (Ctrl-C) and SIGTERM both raise KeyboardInterrupt: run, record,
+    live inspect and decode stop the same clean way (the CLI says "interrupted", exit 130;
+    what the block opened is closed, and temporaries removed, on the way out)."""
+
+    def raise_interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    return on_stop_signals(raise_interrupt)

@@ -33,7 +33,6 @@ import can.cli
 
 from host_tools.arguments import number
 from host_tools.exceptions import CommandError, UsageError
-from host_tools.stop_signals import on_stop_signals
 
 ENV_OPT_IN = "RINS_BUS_ENV"        # =1: every command reads python-can's CAN_* variables, as with --bus-env
 BUS_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "can_filters")
@@ -191,13 +190,3 @@ def close_bus(bus: can.BusABC) -> str | None:
         can.BusABC.shutdown(bus)   # mark it shut down, so its __del__ does not try (and fail) again
         return f"{type(exc).__name__}: {exc}"
     return None
-
-
-def stop_on_signals():
-    """Within the block, SIGINT (Ctrl-C) and SIGTERM both raise KeyboardInterrupt
-    (``host_tools.stop_signals``): run, record and live inspect stop the same clean way."""
-
-    def raise_interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    return on_stop_signals(raise_interrupt)

@@ -18,12 +18,12 @@ from host_tools.canbus.buses import (
     close_bus,
     live_bus_wanted,
     open_bus,
-    stop_on_signals,
 )
 from host_tools.canbus.frames import LogReadError
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
 from host_tools.durations import duration_arg
 from host_tools.exceptions import CommandError
+from host_tools.stop_signals import stop_on_signals
 from host_tools.traffic.busload import DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
 from host_tools.traffic.inspect import TrafficStats, format_report
 

@@ -21,7 +21,6 @@ from host_tools.canbus.buses import (
     close_bus,
     live_bus_wanted,
     open_bus,
-    stop_on_signals,
 )
 from host_tools.canbus.frames import LogReadError
 from host_tools.commands.inspect import reading_problem
@@ -30,7 +29,7 @@ from host_tools.device.observer import FAULT_SIGNALS
 from host_tools.durations import duration_arg
 from host_tools.error_config import load_error_config
 from host_tools.exceptions import CommandError
-from host_tools.stop_signals import on_stop_signals
+from host_tools.stop_signals import on_stop_signals, stop_on_signals
 from host_tools.traffic.busload import BUDGET_FRACTION, DEFAULT_BITRATE, DEFAULT_DATA_BITRATE
 from host_tools.traffic.inspect import format_report
 from host_tools.traffic.monitor import DEFAULT_WINDOW_S, RATE_TOLERANCE, LiveMonitor, Snapshot

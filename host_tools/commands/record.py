@@ -9,12 +9,13 @@ from pathlib import Path
 
 import can
 
-from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus
 from host_tools.canbus.logs import LogRecorder, log_suffix, parse_rotation
 from host_tools.canbus.rotated import earlier_parts, log_set
 from host_tools.durations import duration_arg
 from host_tools.exceptions import CommandError, UsageError
 from host_tools.outputs import OutputSet
+from host_tools.stop_signals import stop_on_signals
 
 NAME = "record"
 HELP = "record every frame of a bus to a log (.asc .blf .log .csv, .mf4 with the extra)"

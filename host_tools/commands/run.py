@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from host_tools.arguments import number
-from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus
 from host_tools.canbus.logs import LogRecorder, log_suffix
 from host_tools.canbus.rotated import earlier_parts
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, load_user_database
@@ -17,6 +17,7 @@ from host_tools.error_config import DWELL_RANGE_S, GIMBAL_RATE_RANGE_DPS
 from host_tools.exceptions import CommandError
 from host_tools.outputs import OutputSet
 from host_tools.sequences.motions import format_sequence, resolve_sequence
+from host_tools.stop_signals import stop_on_signals
 from host_tools.traffic.inspect import TrafficStats
 
 NAME = "run"

@@ -7,11 +7,12 @@ import threading
 import time
 from pathlib import Path
 
-from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus, stop_on_signals
+from host_tools.canbus.buses import BUS_EXAMPLES, add_bus_arguments, close_bus, open_bus
 from host_tools.contract.dbc import DEFAULT_DBC_PATH, builtin_sequence_ids, load_user_database
 from host_tools.device.link import IDENTITY_TIMEOUT_S, CommandRejected, DeviceLink, NoAnswer
 from host_tools.durations import duration_arg, format_duration
 from host_tools.exceptions import CommandError, UsageError
+from host_tools.stop_signals import stop_on_signals
 
 NAME = "send"
 HELP = "send one command (HOME, STOP, CLEAR_FAULT, ...) with the right counter and CRC; print its CommandAck"

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import sys
-import threading
 
 from host_tools.arguments import number
 from host_tools.canbus.follow import DEFAULT_IDLE_S
 from host_tools.canbus.formats import READ_SUFFIXES
 from host_tools.contract.dbc import DEFAULT_DBC_PATH
-from host_tools.stop_signals import on_stop_signals
+from host_tools.stop_signals import on_stop_signals, stop_on_signals
 
 NAME = "decode"
 HELP = "decode a log (asc, blf, log, csv, mf4) to .npz or .csv: per-message arrays, the IMU table, the gap table"
@@ -51,9 +50,13 @@ examples:
 """
 
 
-def _stop_following(event: threading.Event):
-    """Within the block, SIGINT and SIGTERM set ``event`` (the output is then written as usual)."""
-    return on_stop_signals(lambda *_: event.set())
+def _on_stop(follow):
+    """What SIGINT and SIGTERM do within the block: following, end the following (``follow.stop``;
+    the output is then written as usual); else interrupt the decode (``stop_on_signals``: nothing
+    is written, an earlier output is kept, the temporaries are removed, exit 130)."""
+    if follow is None:
+        return stop_on_signals()
+    return on_stop_signals(lambda *_: follow.stop.set())
 
 
 def run(args) -> int:
@@ -82,7 +85,7 @@ def run(args) -> int:
             outputs.add(path, "-o")
         db = compiled_dbc(args.dbc, load)
         follow = Follow(idle_s=args.idle) if args.follow else None
-        with _stop_following(follow.stop if follow else threading.Event()):
+        with _on_stop(follow):
             summary = decode_log(args.log, args.output, db, keep_imu_messages=not args.no_raw_imu, follow=follow,
                                  outputs=outputs)
     for line in summary.lines():

@@ -78,12 +78,13 @@ examples:
 
 def read_decoded(path: str, db) -> dict:
     """The decoded arrays of INPUT (``docs/decoded-format.md``): a ``rins-host decode`` npz is
-    read; any other file is a CAN log, decoded first, in memory. The one place that decides
-    (``nav`` and ``plot``)."""
+    read; any other file is a CAN log, decoded first, in memory, without the per-message arrays
+    of the IMU messages (``decode --no-raw-imu``: neither command reads them, and they are two
+    thirds of a long log's arrays). The one place that decides (``nav`` and ``plot``)."""
     if path.endswith(".npz") or not Path(path).is_file():
         return load_decoded(path)
     from host_tools.traffic.decode.decoder import decode_to_arrays
-    return decode_to_arrays(path, db)
+    return decode_to_arrays(path, db, keep_imu_messages=False)
 
 
 def read_input(path: str, run: int = 1) -> ImuStream:

@@ -810,8 +810,9 @@ def _joined(pieces: list[tuple[FrameBlock, range | np.ndarray]]) -> tuple[FrameB
     return concatenate([b for b, _ in pieces]), index
 
 
-def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:
-    """Decode a log and return the decoded-format arrays in memory (for ``nav`` on a log).
+def decode_to_arrays(log_path: str | Path, db=None, keep_imu_messages: bool = True) -> dict[str, np.ndarray]:
+    """Decode a log and return the decoded-format arrays in memory (for ``nav`` on a log);
+    ``keep_imu_messages``: as ``decode_log``'s (False: ``decode --no-raw-imu``'s arrays).
 
     Unlike ``rins-host decode`` the whole result is held in memory; a log that stops
     early raises ``CommandError`` naming where (use ``rins-host decode`` to keep what was read).
@@ -819,7 +820,7 @@ def decode_to_arrays(log_path: str | Path, db=None) -> dict[str, np.ndarray]:
     db = compiled_dbc(DEFAULT_DBC_PATH, load_database) if db is None else db
     with tempfile.TemporaryDirectory(prefix="rins-decode-") as tmp:
         out = Path(tmp) / "decoded.npz"
-        summary = decode_log(log_path, out, db)
+        summary = decode_log(log_path, out, db, keep_imu_messages)
         if summary.stopped_at:
             raise CommandError(f"{log_path}: {summary.stopped_at}; `rins-host decode {log_path} -o OUT.npz` "
                                "keeps what was read, and nav reads that")

@@ -247,6 +247,20 @@ def test_decode_to_arrays_and_no_raw_imu(tmp_path):
     np.testing.assert_array_equal(lean["imu_dtheta_rad"], arrays["imu_dtheta_rad"])
 
 
+def test_nav_and_plot_decode_a_log_without_the_imu_messages_arrays(tmp_path):
+    """``read_decoded`` (nav and plot on a log) decodes as ``--no-raw-imu`` does: every array of
+    the full decode but the per-message ones of the IMU messages, which neither reads."""
+    from host_tools.commands.nav import read_decoded
+    from host_tools.traffic.decode.decoder import decode_to_arrays
+    log = recorded(tmp_path / "run.blf", list(imu_stream(300, "classic")))
+    full, lean = decode_to_arrays(log), read_decoded(str(log), load_database())
+    imu_messages = {k for k in full if k.startswith(("msg.ImuClassic", "msg.ImuFd"))}
+    assert imu_messages and set(lean) == set(full) - imu_messages
+    for key in lean:
+        if key != "source_log":
+            np.testing.assert_array_equal(lean[key], full[key], err_msg=key)
+
+
 def test_fd_frames_from_a_csv_log_decode_though_csv_drops_the_fd_flag(tmp_path):
     summary, out = _decode(tmp_path, list(imu_stream(200, "fd")), suffix=".csv")
     assert summary.integrity["ImuFd"].length_errors == 0

@@ -236,11 +236,14 @@ def test_bus_flags_reach_socketcan(bench):
     assert [(m.arbitration_id, bytes(m.data)) for m in injected] == [(FOREIGN_ID, bytes.fromhex("DEADBEEF"))] * 3 + [
         SHORT_FRAME]
     # rins-fw --filter 080:7F0: the kernel gave it the short frame (invalid: DeviceDiag counts it)
-    # and none of the foreign ones
+    # and none of the foreign ones (they would count 4). A DeviceDiag sent just after the injection,
+    # before rins-fw has taken the frame from its socket, may still say 0 (seen in a clean-clone CI
+    # run: 0, 1, 1, ...): the count rises once, to 1, and stays there
     diags = decoded(db, frames, "DeviceDiag")
     before = [s["RxInvalidFrames"] for m, s in diags if m.timestamp < injected[0].timestamp]
     after = [s["RxInvalidFrames"] for m, s in diags if m.timestamp > injected[-1].timestamp]
-    assert set(before) <= {0} and after and set(after) == {1}, (before, after)
+    assert set(before) <= {0} and after and after[-1] == 1 and set(after) <= {0, 1} and after == sorted(after), (
+        before, after)
 
     lines, report = monitor_output(bench)
     rows = report_rows(report)

@@ -3,6 +3,7 @@
 Both survive a process boundary (``compare`` and ``demo`` run their cases in worker
 processes): they pickle as their class, message and attributes, whatever their
 subclass's ``__init__`` takes (``device.link.CommandRejected`` needs an ack).
+``no_such_file`` is the UsageError for an input path that names no regular file.
 """
 
 from pathlib import Path

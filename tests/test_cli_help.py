@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from host_tools.cli import _command_modules, build_parser
+from host_tools.cli import _command_modules, build_parser, main
 
 SUBCOMMANDS = sorted(m.NAME for m in _command_modules())
 
@@ -37,8 +37,6 @@ def test_rins_fw_help():
 def test_an_unknown_option_is_named_by_its_subcommand(name, capsys):
     """An option no parser takes is refused in one line by the subcommand it was given to,
     pointing at that subcommand's --help (argparse itself names the top-level parser)."""
-    from host_tools.cli import main
-
     assert main([name, "--no-such-option"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith(f"rins-host {name}: error: ") and \
@@ -46,8 +44,6 @@ def test_an_unknown_option_is_named_by_its_subcommand(name, capsys):
 
 
 def test_an_unknown_argument_after_a_complete_command_line(capsys):
-    from host_tools.cli import main
-
     assert main(["inspect", "run.blf", "--no-such-option", "extra"]) == 2
     assert capsys.readouterr().err == ("rins-host inspect: error: unrecognized arguments: --no-such-option extra "
                                        "(see rins-host inspect --help)\n")

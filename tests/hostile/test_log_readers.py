@@ -3,6 +3,7 @@ longer than a read block, garbage between containers, nonsense follow options. E
 keeps the promise (exit 0/1/2, one line, no traceback)."""
 
 import io
+import os
 import signal
 import struct
 import subprocess
@@ -190,10 +191,11 @@ def test_follow_of_a_log_recorded_again_in_place_stops_with_what_it_read(tmp_pat
 def test_a_log_name_that_is_no_regular_file_is_refused_for_what_it_is(tmp_path, command, kind):
     """A folder or a named pipe given as the log (nav: its INPUT, a log or an npz): one line saying
     what it is, exit 2 (both were "no such log file" or "no such file"; reading a pipe would block)."""
-    import os
-
     log = tmp_path / "run.log"
-    log.mkdir() if kind == "folder" else os.mkfifo(log)
+    if kind == "folder":
+        log.mkdir()
+    else:
+        os.mkfifo(log)
     result = run_host([command[0], log, *command[1:]], cwd=tmp_path)
     assert_promise(result, (2,))
     assert ("a folder, not a" if kind == "folder" else "not a regular file (a pipe") in result.err, result.describe()

@@ -10,8 +10,7 @@ import sys
 
 import pytest
 
-from host_tools.canbus.logs import LogRecorder
-from tests.helpers.synth_frames import imu_stream
+from tests.helpers.synth_frames import imu_stream, recorded
 from tests.hostile.harness import REPO, Outcome, assert_promise, assert_unchanged, snapshot
 
 # rins-host decode in a process of its own, the spool's memory budget set first ("-": the default)
@@ -28,11 +27,7 @@ sys.exit(main(["decode", *sys.argv[2:]]))
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
     """3000 classic samples, 15 s: 95 kB of .blf, about 1 MB decoded."""
-    path = tmp_path_factory.mktemp("log") / "run.blf"
-    with LogRecorder(path) as rec:
-        for msg in imu_stream(3000, "classic"):
-            rec.on_message_received(msg)
-    return path
+    return recorded(tmp_path_factory.mktemp("log") / "run.blf", imu_stream(3000, "classic"))
 
 
 def _decode_limited(argv: list, limit_bytes: int, budget: int | None = None) -> Outcome:

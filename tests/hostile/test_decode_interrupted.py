@@ -10,8 +10,7 @@ import sys
 
 import pytest
 
-from host_tools.canbus.logs import LogRecorder
-from tests.helpers.synth_frames import imu_stream
+from tests.helpers.synth_frames import imu_stream, recorded
 from tests.hostile.harness import REPO, assert_unchanged, leftovers, snapshot
 
 # rins-host decode in a process of its own, the spool's budget 64 KiB (it spills from the first
@@ -38,11 +37,7 @@ sys.exit(status)
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
     """20,000 classic samples (81,000 frames): three chunks of the decoder."""
-    path = tmp_path_factory.mktemp("log") / "run.blf"
-    with LogRecorder(path) as rec:
-        for msg in imu_stream(20_000, "classic"):
-            rec.on_message_received(msg)
-    return path
+    return recorded(tmp_path_factory.mktemp("log") / "run.blf", imu_stream(20_000, "classic"))
 
 
 @pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])

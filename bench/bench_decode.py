@@ -62,7 +62,11 @@ def load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def fresh_memory_s(megabytes: int = 100, pause_s: float = 3.0) -> tuple[float, float]:
+FRESH_MEMORY_MB = 100        # fresh_memory_s: what is filled, and the pause before the second fill
+FRESH_MEMORY_PAUSE_S = 3.0
+
+
+def fresh_memory_s(megabytes: int = FRESH_MEMORY_MB, pause_s: float = FRESH_MEMORY_PAUSE_S) -> tuple[float, float]:
     """Seconds numpy takes to fill ``megabytes`` of new memory (an mmap of its own, given back
     when freed): just after the same amount was freed, and after a pause of ``pause_s``. On
     these VMs the second is the host's price of taking a page back, which moves by the hour
@@ -265,8 +269,8 @@ def readers(minutes: float, directory: Path, repeats: int) -> dict[str, Path]:
     print(f"== readers and decode on the same {minutes:g}-minute IMU logs (200 Hz, classic; FD.blf: CAN FD), in-process, best of "
           f"{repeats}, called in turns ({load()})")
     soon_s, late_s = fresh_memory_s()
-    print(f"  the host's price of fresh memory in this run: 100 MB filled in {soon_s:.3f} s just after a free, "
-          f"{late_s:.3f} s after a 3-s pause (docs/decoding.md)")
+    print(f"  the host's price of fresh memory in this run: {FRESH_MEMORY_MB} MB filled in {soon_s:.3f} s just "
+          f"after a free, {late_s:.3f} s after a {FRESH_MEMORY_PAUSE_S:g}-s pause (docs/decoding.md)")
     print(f"{'log':<6}{'frames':>9}{'python-can reader/s':>21}{'vectorised/s':>14}{'ratio':>7}"
           f"{'decode today/s':>16}{'decode vector/s':>17}{'ratio':>7}{'vector .npz / python-can reader':>33}"
           f"{'(medians)':>10}")

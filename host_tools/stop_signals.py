@@ -33,8 +33,9 @@ def on_stop_signals(handler: Callable[[int, object], None]):
 
 def stop_on_signals():
     """Within the block, SIGINT (Ctrl-C) and SIGTERM both raise KeyboardInterrupt: run, record,
-    live inspect and decode stop the same clean way (the CLI says "interrupted", exit 130;
-    what the block opened is closed, and temporaries removed, on the way out)."""
+    send, live inspect and monitor, and decode (not following) stop the same clean way (the CLI
+    says "interrupted", exit 130; what the block opened is closed, and temporaries removed, on
+    the way out)."""
 
     def raise_interrupt(signum, frame):
         raise KeyboardInterrupt

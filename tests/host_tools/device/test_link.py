@@ -118,26 +118,26 @@ def test_a_rejection_names_the_reason_and_step(peer, link_on):
 
 def test_a_send_the_bus_refuses_is_retried_then_succeeds(link_on):
     """A virtual receiver whose queue is full makes send() raise CanOperationError (python-can,
-    after its 0.1-s wait for room); the queue is drained once the link has counted that refusal,
-    so one of the bounded retries gets through. (Drained on a 0.12-s timer instead, a send that
-    started 20 ms late found the room within its own wait, and no retry was counted: seen once
-    in a clean-clone CI run, beside the SocketCAN test's VM.)"""
+    after its 0.1-s wait for room); the queue is drained as the bus refuses, so one of the
+    bounded retries gets through. (Drained on a 0.12-s timer instead, a send that started 20 ms
+    late found the room within its own wait, and no retry was counted: seen once in a
+    clean-clone CI run, beside the SocketCAN test's VM.)"""
     channel = unique_channel("h3")
     link = link_on(channel)
     stuck = can.Bus(interface="virtual", channel=channel, rx_queue_size=1)
+    bus_send = link.bus.send
 
-    def drain_after_a_refusal():
-        deadline = time.monotonic() + 30.0
-        while link.send_retries < 1 and time.monotonic() < deadline:
-            time.sleep(0.005)
-        drain_bus(stuck)
+    def send_drained_once_refused(msg, timeout=None):
+        try:
+            return bus_send(msg, timeout)
+        except can.CanOperationError:
+            drain_bus(stuck)
+            raise
 
-    drainer = threading.Thread(target=drain_after_a_refusal)
     try:
         link.send("HostHeartbeat", {})                    # fills the stuck receiver's queue
-        drainer.start()
+        link.bus.send = send_drained_once_refused
         link.send("HostHeartbeat", {})
-        drainer.join()
         assert link.send_retries >= 1
         got = stuck.recv(timeout=1.0)
         assert got is not None and crc_ok(got.arbitration_id, got.data) and got.data[1] & 0x0F == 1
